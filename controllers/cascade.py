@@ -50,6 +50,7 @@ from models.allocation import ConstrainedAllocator, torque2thrust_thesis
 from models.codegen import Evaluator
 from models.dynamics import damping_force
 from models.params import VehicleParams
+from models.rotations import body_to_ned_rows, ned_to_yaw, wrap_angle, yaw_to_ned
 from models.thrusters import CONTROLLED_ROWS, thruster_geometry
 from models.validation import Fields, InputError, read_toml
 
@@ -236,11 +237,6 @@ def eq43_yaw_command(psi_cmd: float) -> float:
     return psi_cmd
 
 
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to (-pi, pi] with atan2(sin, cos) [rad]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
 def first_crossing(a: float, b: float, c: float) -> float:
     """Smallest s > 0 with a s^2 + b s = c, for a, b, c of one sign (a drag that grows with s).
 
@@ -292,7 +288,7 @@ class ThesisCascade:
         self.dt = dt
         self.pose_reference = reference_kind == "pose"
         self.gains = gains or load_thesis_gains(params.name)
-        self._sign38 = 1.0 if eq38 == "transpose" else -1.0
+        self._rotate38 = ned_to_yaw if eq38 == "transpose" else yaw_to_ned
         self._A = thruster_geometry(params).B4
         t = params.thrusters
         self._t_min = np.full(4, t.t_rev_n)
@@ -314,8 +310,8 @@ class ThesisCascade:
         x, y, z, _, _, psi = x_hat[0:6].tolist()
         x_ref, y_ref, z_ref, psi_ref = reference.tolist()
         ex, ey, ez = x_ref - x, y_ref - y, z_ref - z
-        c, s = math.cos(psi), self._sign38 * math.sin(psi)
-        errors = (c * ex + s * ey, -s * ex + c * ey, ez, eq43_yaw_command(psi_ref) - psi)
+        bx, by = self._rotate38(psi, ex, ey)
+        errors = (bx, by, ez, eq43_yaw_command(psi_ref) - psi)
         # A body-frame error has no measurement of its own: -e stands in for it, so a D term
         # acts on de/dt, as eq. 33 prints it.
         return [pid.step(e, -e) for pid, e in zip(self.outer, errors, strict=True)]
@@ -457,14 +453,8 @@ class PIDCascade:
     def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Thruster forces [N] (4,), within [T_REV, T_FWD]."""
         x, y, z, phi, theta, psi, u, v, w, _, _, r = x_hat.tolist()
-        cf, sf = math.cos(phi), math.sin(phi)
-        ct, st = math.cos(theta), math.sin(theta)
-        cp, sp = math.cos(psi), math.sin(psi)
         # R = R_b^n (Fossen 2021 eq. 2.18), rows of the body-to-NED rotation.
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (
-            (cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st),
-            (sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf),
-            (-st, ct * sf, ct * cf))
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = body_to_ned_rows(phi, theta, psi)
         if self.pose_reference:
             x_ref, y_ref, z_ref, psi_ref = reference.tolist()
             ox, oy, oz, oyaw = self.outer

@@ -113,15 +113,14 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.special import gammaincinv
 
 from estimation.geometry import (
-    euler_to_rot,
     rot_to_euler,
     rot_to_quat,
     skew,
     tilt_heading_exp,
     tilt_heading_log,
-    wrap_angle,
 )
 from estimation.sensors import SensorSpecs
+from models.rotations import body_to_ned, wrap_angle
 
 N_ERROR = 17
 ERROR_STATE_NAMES = ("dpx", "dpy", "dpz", "dvx", "dvy", "dvz", "dthx", "dthy", "dthz",
@@ -200,7 +199,7 @@ class NavState:
     @classmethod
     def from_state12(cls, x: np.ndarray, invariant_velocity: bool = True) -> NavState:
         """From a 6-DOF state [x, y, z, phi, theta, psi, u, v, w, p, q, r] (biases zero)."""
-        R = euler_to_rot(x[3], x[4], x[5])
+        R = body_to_ned(x[3], x[4], x[5])
         return cls(np.array(x[0:3], dtype=float), R @ np.asarray(x[6:9], dtype=float), R,
                    invariant_velocity=invariant_velocity)
 
@@ -715,7 +714,8 @@ class InsEkf:
     # ----------------------------------------------------------------- update
     def innovation(self, name: str, z: np.ndarray, nav: NavState | None = None
                    ) -> tuple[np.ndarray, np.ndarray, float]:
-        """Innovation y (wrapped for angles), its covariance S and the NIS of one measurement.
+        """Innovation y (wrapped for angles), its covariance S and the NIS of one measurement,
+        on the current covariance: what :meth:`correct` gates the measurement on.
 
         Parameters
         ----------
@@ -726,12 +726,20 @@ class InsEkf:
         nav : NavState, optional
             Nominal state to predict from (default: the current one).
         """
-        nav = self.nav if nav is None else nav
-        h, H = MEASUREMENTS[name](nav)
+        h, H = MEASUREMENTS[name](self.nav if nav is None else nav)
+        return self._innovation(name, z, h, H @ self.P @ H.T)
+
+    def _innovation(self, name: str, z: np.ndarray, h: np.ndarray, HPH: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """y = z - h (angles wrapped), S = H P H^T + R and NIS = y^T S^-1 y (Bar-Shalom
+        2001 §5.4.2): the one computation behind :meth:`innovation` and the gate."""
         y = np.asarray(z, dtype=float).ravel() - h
         if name in ANGLE_SENSORS:
             y = wrap_angle(y)
-        S = H @ self.P @ H.T + self.R_meas[name]
+        S = HPH + self.R_meas[name]
+        if len(y) == 1:
+            y0 = float(y[0])
+            return y, S, y0 * y0 / float(S[0, 0])
         return y, S, float(y @ np.linalg.solve(S, y))
 
     def correct(self, t: float, observations: dict[str, np.ndarray]) -> dict[str, bool]:
@@ -767,16 +775,7 @@ class InsEkf:
         i = 0
         for name, (h, _) in predicted.items():
             m = len(h)
-            y = np.asarray(observations[name], dtype=float).ravel() - h
-            if m == 1:
-                y0 = float(y[0])
-                if name in ANGLE_SENSORS:
-                    y0 = math.atan2(math.sin(y0), math.cos(y0))
-                    y[0] = y0
-                nis = y0 * y0 / (float(S_all[i, i]) + float(self.R_meas[name][0, 0]))
-            else:
-                S = S_all[i:i + m, i:i + m] + self.R_meas[name]
-                nis = float(y @ np.linalg.solve(S, y))
+            y, _, nis = self._innovation(name, observations[name], h, S_all[i:i + m, i:i + m])
             ok = nis <= self._gate[m]
             log = self.sensors[name]
             log.t.append(t)

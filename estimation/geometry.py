@@ -5,14 +5,20 @@ ZYX Euler angles (phi, theta, psi), ``R = Rz(psi) Ry(theta) Rx(phi)`` (Fossen 20
 eq. 2.18). Rotation vectors use the exponential map ``Exp(a) = I + sin|a| S(u) +
 (1 - cos|a|) S(u)^2``, u = a / |a| (Rodrigues; Groves 2013 eq. 2.39).
 
-:mod:`models.kinematics` builds the same matrices as CasADi expressions for the symbolic
-model; these NumPy versions are for the per-sample filter arithmetic, where a CasADi call
-would cost more than the arithmetic itself.
+The Euler-angle rotation, the yaw rotation and angle wrapping are defined once, in
+:mod:`models.rotations`; this module adds what only the filter needs (the exponential map,
+its tilt/heading split, quaternions), in NumPy for the per-sample arithmetic, where a
+CasADi call would cost more than the arithmetic itself.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+# euler_to_rot and wrap_angle are the filter's names for the one definition in
+# models.rotations (estimation.sensors and estimation.navigation import them from here).
+from models.rotations import body_to_ned as euler_to_rot  # noqa: F401
+from models.rotations import rot_z, wrap_angle  # noqa: F401
 
 _SMALL = 1e-9
 
@@ -56,12 +62,6 @@ def rot_log(R: np.ndarray) -> np.ndarray:
     return factor[..., None] * v
 
 
-def rot_z(psi: float) -> np.ndarray:
-    """Rotation about the NED z axis by psi [rad] (3, 3) (Fossen 2021 eq. 2.17)."""
-    c, s = np.cos(psi), np.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def tilt_heading_exp(a: np.ndarray) -> np.ndarray:
     """E = Exp([a_x, a_y, 0]) Rz(a_z): a heading rotation followed by a horizontal-axis tilt.
 
@@ -89,18 +89,6 @@ def tilt_heading_log(E: np.ndarray) -> np.ndarray:
     return np.array([tilt[0], tilt[1], np.arctan2(Z[1, 0], Z[0, 0])])
 
 
-def euler_to_rot(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """R_b^n of ZYX Euler angles [rad], broadcast over their shape (Fossen 2021 eq. 2.18)."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.stack([
-        np.stack([cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st], axis=-1),
-        np.stack([sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf], axis=-1),
-        np.stack([-st, ct * sf, ct * cf], axis=-1),
-    ], axis=-2)
-
-
 def rot_to_euler(R: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (..., 3) = (phi, theta, psi) [rad] of R_b^n (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
@@ -108,16 +96,6 @@ def rot_to_euler(R: np.ndarray) -> np.ndarray:
     theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
     psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
     return np.stack([phi, theta, psi], axis=-1)
-
-
-def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """R_b^n of unit quaternions q = (w, x, y, z) (..., 4) (Groves 2013 eq. 2.34)."""
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
 
 
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
@@ -145,7 +123,3 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
     q = np.array(q)
     return q if q[0] >= 0 else -q
 
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to (-pi, pi] with atan2(sin, cos)."""
-    return np.arctan2(np.sin(a), np.cos(a))

@@ -23,6 +23,7 @@ from scipy.linalg import expm, null_space
 from models.dynamics import state_derivative
 from models.linearise import LinearModel
 from models.params import VehicleParams
+from models.rotations import down_in_body
 
 RANK_RTOL = 1e-9
 # Eigenvalues closer than this (relative to ||A||) are one mode; real parts within it of
@@ -256,13 +257,6 @@ def gramian(model: LinearModel, horizon_s: float = 5.0) -> GramianReport:
 
 # --------------------------------------------------------------------------- observability
 
-SENSOR_SUITES = {
-    "imu+depth+compass": ("imu", "depth", "compass"),
-    "imu+depth+compass+dvl": ("imu", "depth", "compass", "dvl"),
-    "imu+depth+compass+dvl+gps": ("imu", "depth", "compass", "dvl", "gps"),
-}
-
-
 def sensor_output_matrix(params: VehicleParams, model: LinearModel, sensors: tuple[str, ...]
                          ) -> np.ndarray:
     """Linearised output matrix C of a sensor set (6-DOF models).
@@ -280,8 +274,7 @@ def sensor_output_matrix(params: VehicleParams, model: LinearModel, sensors: tup
         if sensor == "imu":
             nu_dot = state_derivative(params, x, thrust, ca.DM.zeros(3), 6)[6:9]
             phi, theta = x[3], x[4]
-            gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(
-                -ca.sin(theta), ca.cos(theta) * ca.sin(phi), ca.cos(theta) * ca.cos(phi))
+            gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(*down_in_body(phi, theta))
             specific_force = nu_dot + ca.cross(x[9:12], x[6:9]) - gravity_b
             rows += [x[9:12], specific_force]
         elif sensor == "depth":
@@ -302,20 +295,23 @@ def sensor_output_matrix(params: VehicleParams, model: LinearModel, sensors: tup
 
 @dataclass(frozen=True)
 class ObservabilityReport:
-    """Observability of one sensor suite."""
+    """Observability of one set of sensors."""
 
-    suite: str
+    sensors: tuple[str, ...]
     rank: int
     n_states: int
     unobservable_states: tuple[str, ...]
 
 
-def observability(params: VehicleParams, model: LinearModel, suite: str
+def observability(params: VehicleParams, model: LinearModel, sensors: tuple[str, ...]
                   ) -> ObservabilityReport:
-    """Rank of the observability matrix and the states outside the observable subspace."""
-    if suite not in SENSOR_SUITES:
-        raise ValueError(f"suite: unknown {suite!r}; choose one of {list(SENSOR_SUITES)}")
-    C = sensor_output_matrix(params, model, SENSOR_SUITES[suite])
+    """Rank of the observability matrix of the sensors (imu, depth, compass, dvl, gps; see
+    :func:`sensor_output_matrix`) and the states outside the observable subspace.
+
+    The suites the navigation filter flies are named once, in ``estimation.sensors.SUITES``;
+    the controllability study asks this function about each of them.
+    """
+    C = sensor_output_matrix(params, model, tuple(sensors))
     dual = _structure(model.A.T, C.T, model.state_names)
-    return ObservabilityReport(suite=suite, rank=dual.rank, n_states=dual.n_states,
+    return ObservabilityReport(sensors=tuple(sensors), rank=dual.rank, n_states=dual.n_states,
                                unobservable_states=tuple(dual.uncontrollable_states()))

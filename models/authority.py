@@ -17,7 +17,7 @@ from models.analysis import controllability
 from models.linearise import linearise
 from models.params import VehicleParams
 from models.thrusters import thruster_geometry
-from models.trim import TrimResult, trim
+from models.trim import HOVER_DEPTH_M, TrimResult, trim
 
 # Directions in wrench space [X, Y, Z, N]; body z is down, so "heave_up" is -Z.
 AXIS_DIRECTIONS = {
@@ -123,7 +123,7 @@ class YawSweep:
 
 
 def yaw_authority_sweep(params: VehicleParams, k_m: np.ndarray, cant_deg: np.ndarray,
-                        depth_m: float = 5.0) -> YawSweep:
+                        depth_m: float = HOVER_DEPTH_M) -> YawSweep:
     """Where yaw becomes controllable and how much yaw moment is available at hover."""
     moment = np.zeros((len(k_m), len(cant_deg)))
     ctrl = np.zeros((len(k_m), len(cant_deg)), dtype=bool)

@@ -24,6 +24,7 @@ import numpy as np
 
 from models.kinematics import euler_rate_matrix, rotation_matrix, skew
 from models.params import VehicleParams
+from models.rotations import down_in_body
 from models.thrusters import thruster_geometry
 
 STATE_NAMES_6DOF = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
@@ -106,9 +107,7 @@ def restoring_force(params: VehicleParams, eta: ca.SX, with_surface: bool = True
     r_b = np.asarray(params.hydrostatics.cb_m)
     if hs.buoyancy_moment == "thesis_eq12":
         phi, theta = eta[3], eta[4]
-        m_b = buoy * params.hull.radius_m * ca.vertcat(
-            -ca.sin(theta), ca.cos(theta) * ca.sin(phi), ca.cos(theta) * ca.cos(phi)
-        )
+        m_b = buoy * params.hull.radius_m * ca.vertcat(*down_in_body(phi, theta))
     else:
         m_b = ca.cross(r_b, f_b)
     return -ca.vertcat(f_w + f_b, ca.cross(r_g, f_w) + m_b)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from models.rotations import body_to_ned_rows
+
 
 def skew(a: ca.SX) -> ca.SX:
     """Skew-symmetric matrix S(a) with S(a) b = a x b (Fossen 2021 eq. 2.9)."""
@@ -21,16 +23,10 @@ def skew(a: ca.SX) -> ca.SX:
 def rotation_matrix(phi: ca.SX, theta: ca.SX, psi: ca.SX) -> ca.SX:
     """R_b^n(Theta): body {B} to NED {E} rotation, zyx convention (Fossen 2021 eq. 2.18).
 
-    Its transpose is the matrix the thesis prints in eqs. 7 and 9.
+    The CasADi matrix of :func:`models.rotations.body_to_ned_rows`, which holds the formula. Its
+    transpose is the matrix the thesis prints in eqs. 7 and 9.
     """
-    cphi, sphi = ca.cos(phi), ca.sin(phi)
-    cth, sth = ca.cos(theta), ca.sin(theta)
-    cpsi, spsi = ca.cos(psi), ca.sin(psi)
-    return ca.vertcat(
-        ca.horzcat(cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth),
-        ca.horzcat(spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi),
-        ca.horzcat(-sth, cth * sphi, cth * cphi),
-    )
+    return ca.vertcat(*(ca.horzcat(*row) for row in body_to_ned_rows(phi, theta, psi)))
 
 
 def euler_rate_matrix(phi: ca.SX, theta: ca.SX) -> ca.SX:
@@ -46,9 +42,3 @@ def euler_rate_matrix(phi: ca.SX, theta: ca.SX) -> ca.SX:
         ca.horzcat(0, sphi / cth, cphi / cth),
     )
 
-
-def eta_dot(eta: ca.SX, nu: ca.SX) -> ca.SX:
-    """eta_dot = J(eta) nu (Fossen 2021 eq. 2.53; thesis eq. 2)."""
-    R = rotation_matrix(eta[3], eta[4], eta[5])
-    T = euler_rate_matrix(eta[3], eta[4])
-    return ca.vertcat(R @ nu[0:3], T @ nu[3:6])

@@ -23,6 +23,10 @@ from models.thrusters import thruster_geometry
 
 # A trim exists when every residual acceleration is below this [m/s^2, rad/s^2].
 TRIM_TOL = 1e-8
+# The hover operating point every linear model, hover trim and analysis uses [m]: the centre
+# 5 m down, well below the surface (hull radius 0.15 m), where no surface model acts and
+# the trim does not depend on the depth.
+HOVER_DEPTH_M = 5.0
 
 
 class TrimError(ValueError):
@@ -78,7 +82,7 @@ def _residual_functions(params: VehicleParams) -> tuple[ca.Function, ca.Function
 
 def trim(
     params: VehicleParams,
-    depth_m: float = 5.0,
+    depth_m: float = HOVER_DEPTH_M,
     velocity: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
     health: np.ndarray | None = None,
 ) -> TrimResult:

@@ -20,9 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from estimation.sensors import SUITES  # noqa: E402
 from models.analysis import (  # noqa: E402
     RANK_RTOL,
-    SENSOR_SUITES,
     ControllabilityReport,
     GramianReport,
     controllability,
@@ -32,10 +32,9 @@ from models.analysis import (  # noqa: E402
 from models.authority import attainable_wrench, wrench_slice, yaw_authority_sweep  # noqa: E402
 from models.linearise import linearise  # noqa: E402
 from models.params import VehicleParams, load_params  # noqa: E402
-from models.trim import trim  # noqa: E402
+from models.trim import HOVER_DEPTH_M, trim  # noqa: E402
 from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
 
-DEPTH_M = 5.0
 K_M_SWEEP = np.linspace(0.0, 0.15, 16)
 CANT_SWEEP_DEG = np.linspace(0.0, 20.0, 11)
 DENSITIES = (997.0, 1026.0)
@@ -57,19 +56,38 @@ class PresetAnalysis:
     surge_vs_density: dict[str, float]
 
 
+UNDERWATER = "underwater"
+AT_THE_SURFACE = "at the surface"
+# The richest suite of the navigation filter, flown underwater: what the conclusion is about.
+SUITE_WITHOUT_GPS = f"{max(SUITES, key=lambda name: len(SUITES[name]))} {UNDERWATER}"
+
+
+def observability_suites() -> dict[str, tuple[str, ...]]:
+    """The navigation filter's suites (``estimation.sensors.SUITES``, the one definition) as
+    sensor sets: each underwater (GPS out of reach) and at the surface (with its GPS), with
+    the IMU; e.g. ``"imu+depth+compass underwater": ("imu", "depth", "compass")``."""
+    out = {}
+    for where in (UNDERWATER, AT_THE_SURFACE):
+        for name, aiding in SUITES.items():
+            out[f"{name} {where}"] = ("imu", *(s for s in aiding
+                                              if where == AT_THE_SURFACE or s != "gps"))
+    return out
+
+
 def analyse(params: VehicleParams, horizon_s: float = 5.0) -> PresetAnalysis:
     """Run every analysis on one parameter set at hover; Gramians over ``horizon_s`` [s]."""
-    point = trim(params, DEPTH_M).require()
+    point = trim(params, HOVER_DEPTH_M).require()
     lin6 = linearise(params, point.x, point.thrust, 6)
     lin4 = linearise(params, point.x, point.thrust, 4)
     wrench = attainable_wrench(params, point)
     surge_rho = {}
     for rho in DENSITIES:
         p = load_params_like(params, rho)
-        surge_rho[f"{rho:g}"] = attainable_wrench(p, trim(p, DEPTH_M).require()).alone["surge"]
+        at_rho = trim(p, HOVER_DEPTH_M).require()
+        surge_rho[f"{rho:g}"] = attainable_wrench(p, at_rho).alone["surge"]
     obs = {}
-    for suite in SENSOR_SUITES:
-        rep = observability(params, lin6, suite)
+    for suite, sensors in observability_suites().items():
+        rep = observability(params, lin6, sensors)
         obs[suite] = {"rank": rep.rank, "unobservable_states": list(rep.unobservable_states)}
     return PresetAnalysis(
         params=params, trim_thrust=point.thrust, dof6=controllability(lin6),
@@ -192,7 +210,7 @@ def plot_wrench_slices(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
     """Attainable extra wrench at hover: surge-sway and surge-heave slices."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))
     for name, a in analyses.items():
-        point = trim(a.params, DEPTH_M)
+        point = trim(a.params, HOVER_DEPTH_M)
         for ax, axes_idx, labels in ((axes[0], (0, 1), ("surge X [N]", "sway Y [N]")),
                                      (axes[1], (0, 2), ("surge X [N]", "heave Z [N] (down +)"))):
             pts = wrench_slice(a.params, point, axes_idx)
@@ -226,7 +244,6 @@ def plot_yaw_sweep(name: str, sweep: Any, out: Path) -> Path:
 
 # --------------------------------------------------------------------------- conclusions
 
-SUITE_WITHOUT_GPS = "imu+depth+compass+dvl"   # the best suite underwater (SENSOR_SUITES)
 ROLL_PITCH_RATES = (3, 4)                     # p, q in nu (linear_damping order)
 
 
@@ -281,8 +298,8 @@ def observability_sentence(unobservable: list[str]) -> str:
     if not unobservable:
         return f"Without GPS ({SUITE_WITHOUT_GPS}) every state is observable."
     horizontal = {"x", "y"} <= set(unobservable)
-    return (f"Without GPS {_states(unobservable)} are unobservable even with a DVL "
-            f"({SUITE_WITHOUT_GPS})"
+    return (f"Without GPS {_states(unobservable)} are unobservable even with every other "
+            f"sensor ({SUITE_WITHOUT_GPS})"
             + (", so the horizontal position drifts in dead reckoning." if horizontal
                else "."))
 
@@ -309,7 +326,7 @@ def to_markdown(analyses: dict[str, PresetAnalysis], sweeps: dict[str, Any]) -> 
         "# WIEVLE controllability and linearisation report",
         "",
         "Written by `wievle report controllability`; every number below comes from that "
-        f"command. Operating point: hover at z = {DEPTH_M:g} m, linearised with CasADi "
+        f"command. Operating point: hover at z = {HOVER_DEPTH_M:g} m, linearised with CasADi "
         f"Jacobians. Kalman rank from singular values of the time-scaled Kalman matrix, "
         f"relative tolerance {RANK_RTOL:g}.",
         "",
@@ -346,7 +363,7 @@ def to_markdown(analyses: dict[str, PresetAnalysis], sweeps: dict[str, Any]) -> 
             lambda a, s=state: f"{a.gramian6.unit_step_energy_n2s[s]:.3g}")
 
     lines += ["", "## Observability by sensor suite (6-DOF, hover)", "", head]
-    for suite in SENSOR_SUITES:
+    for suite in observability_suites():
         row(suite, lambda a, s=suite: (
             f"rank {a.observability[s]['rank']}; unobservable: "
             + (", ".join(a.observability[s]["unobservable_states"]) or "none")))

@@ -67,6 +67,7 @@ from estimation.sensors import (  # noqa: E402
     SensorRig,
     SensorSpecs,
 )
+from models.rotations import wrap_angle  # noqa: E402
 from wievle_ocp.progress import Progress  # noqa: E402
 from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
@@ -138,7 +139,7 @@ def _lawnmower(t0: float, duration: float) -> list[dict[str, Any]]:
             x = (SURVEY_LEG_M + r * math.sin(a)) if forward else -r * math.sin(a)
             y = y0 + r - r * math.cos(a)
             psi = a if forward else math.pi + a
-        psi = math.atan2(math.sin(psi), math.cos(psi))
+        psi = wrap_angle(psi)
         steps.append({"at": t0 + k, "value": [x, y, DEPTH_M, math.degrees(psi)]})
     return steps
 

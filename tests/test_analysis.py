@@ -177,14 +177,28 @@ def test_attainable_wrench_and_speeds_at_default_density(thesis):
 
 def test_observability_without_gps_loses_horizontal_position(thesis):
     lin = _lin(thesis, 6)
-    base = observability(thesis, lin, "imu+depth+compass")
-    dvl = observability(thesis, lin, "imu+depth+compass+dvl")
-    gps = observability(thesis, lin, "imu+depth+compass+dvl+gps")
+    base = observability(thesis, lin, ("imu", "depth", "compass"))
+    dvl = observability(thesis, lin, ("imu", "depth", "compass", "dvl"))
+    gps = observability(thesis, lin, ("imu", "depth", "compass", "dvl", "gps"))
     assert {"x", "y"} <= set(base.unobservable_states)
     assert set(dvl.unobservable_states) == {"x", "y"}
     assert gps.rank == 12 and not gps.unobservable_states
-    with pytest.raises(ValueError, match="suite"):
-        observability(thesis, lin, "sonar")
+    with pytest.raises(ValueError, match="sonar"):
+        observability(thesis, lin, ("imu", "sonar"))
+
+
+def test_observability_suites_are_the_navigation_filters_suites():
+    """One definition of the suite names: estimation.sensors.SUITES. Each suite appears
+    underwater (its aiding sensors but the GPS, with the IMU) and at the surface (all)."""
+    from estimation.sensors import SUITES
+    from studies.controllability import SUITE_WITHOUT_GPS, observability_suites
+
+    suites = observability_suites()
+    assert len(suites) == 2 * len(SUITES)
+    for name, aiding in SUITES.items():
+        assert set(suites[f"{name} at the surface"]) == {"imu", *aiding}
+        assert set(suites[f"{name} underwater"]) == {"imu", *aiding} - {"gps"}
+    assert suites[SUITE_WITHOUT_GPS] == ("imu", "depth", "compass", "dvl")
 
 
 def test_gramian_energy_matches_double_integrator_formula(thesis):

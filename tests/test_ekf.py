@@ -4,11 +4,14 @@ Truths come from the study's own missions (:mod:`studies.ekf`), flown once per m
 the closed-loop harness; Monte Carlo sizes are kept small (whole file well under 90 s).
 """
 
+import copy
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from estimation.ekf import (
     DEFAULT_TUNING,
@@ -248,6 +251,54 @@ def test_injected_outliers_are_rejected_counted_and_harmless(converged_at_surfac
     assert np.all(np.abs(ekf.nav.minus(before)) <= 3.0 * sigma)
     P = ekf.P
     assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0.0)
+
+
+def _h_oracle(name, nav):
+    """The aiding measurements written out from the sensor definitions (docs/ekf.md)."""
+    if name == "depth":
+        return np.array([nav.p[2] + nav.bd])
+    if name == "compass":
+        return np.array([math.atan2(nav.R[1, 0], nav.R[0, 0]) + nav.bc])
+    if name == "dvl":
+        return nav.R.T @ nav.v
+    return nav.p[0:2]
+
+
+@pytest.fixture(scope="module")
+def converged_once():
+    x = np.zeros((2001, 12))
+    x[:, 2] = 0.1
+    nav = Navigator(SensorSpecs.preset("mems", "imu+depth+compass+dvl"), 0.01, 2, 9.81, x[0])
+    for k in range(2000):
+        nav.step(x[k], x[k + 1])
+    return nav
+
+
+@pytest.mark.parametrize("sensor", ["depth", "compass", "dvl", "gps"])
+@pytest.mark.parametrize("ratio", [0.5, 2.0])
+def test_the_gate_accepts_below_and_rejects_above_the_chi_square_quantile(
+        converged_once, sensor, ratio):
+    """The NIS that correct() logs and gates on against one computed here: H by central
+    differences of the measurement written out, S = H P H^T + R from the spec's noise,
+    the gate SciPy's 99 % chi-square quantile. A measurement at half the gate's NIS passes,
+    one at twice it is rejected; innovation() reports the same NIS."""
+    ekf = copy.deepcopy(converged_once.ekf)
+    specs = SensorSpecs.preset("mems", "imu+depth+compass+dvl")
+    noise = {"depth": [specs.depth.variance], "compass": [specs.compass.noise_rad ** 2],
+             "dvl": [specs.dvl.noise_m_s ** 2] * 3, "gps": [specs.gps.noise_m ** 2] * 2}
+    nav, P = ekf.nav, ekf.P.copy()
+    H = np.column_stack([(_h_oracle(sensor, nav.inject(d)) - _h_oracle(sensor, nav.inject(-d)))
+                         / 2e-6 for d in 1e-6 * np.eye(N_ERROR)])
+    S = H @ P @ H.T + np.diag(noise[sensor])
+    m = len(S)
+    gate = chi2.ppf(DEFAULT_TUNING.gate_probability, m)
+    direction = np.random.default_rng(m).normal(size=m)
+    y = direction * math.sqrt(ratio * gate / (direction @ np.linalg.solve(S, direction)))
+    z = _h_oracle(sensor, nav) + y
+    assert ekf.innovation(sensor, z)[2] == pytest.approx(ratio * gate, rel=1e-4)
+    accepted = ekf.correct(ekf.t, {sensor: z})
+    assert accepted == {sensor: ratio < 1.0}
+    assert ekf.sensors[sensor].nis[-1] == pytest.approx(ratio * gate, rel=1e-4)
 
 
 def test_gps_outliers_in_a_run_are_all_rejected(station_short):

@@ -50,15 +50,11 @@ from typing import Any
 
 import numpy as np
 
+from models.rotations import wrap_angle
 from wievle_ocp.results import SimResult
 
 T200_DISK_AREA_M2 = np.pi * 0.038**2
 _VEL_COLUMNS = (6, 7, 8, 11)  # u, v, w, r in the 6-DOF state
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to (-pi, pi] with atan2(sin, cos)."""
-    return np.arctan2(np.sin(a), np.cos(a))
 
 
 def _integrate(y: np.ndarray, t: np.ndarray) -> float:

@@ -1,0 +1,93 @@
+"""Angle wrapping and rotations: the one place for each (Fossen 2021 ch. 2).
+
+Conventions (``docs/design.md``, Conventions): NED earth frame {E}, body frame {B}, ZYX
+Euler angles (phi, theta, psi), ``R = R_b^n = Rz(psi) Ry(theta) Rx(phi)`` maps body vectors
+to NED (Fossen 2021 eq. 2.18). Angles are wrapped to (-pi, pi] with atan2(sin a, cos a).
+
+Every function takes the kind of number its caller works in and returns the same kind:
+Python floats (the PID cascade's per-step arithmetic, where a NumPy call costs more than the
+arithmetic), NumPy arrays (vectorised over leading axes: metrics, sensors, the EKF) or
+CasADi symbols (the symbolic model, :mod:`models.kinematics`). The formula is written once;
+only the sine and cosine are chosen to fit the argument.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+Rows = tuple[tuple[Any, Any, Any], tuple[Any, Any, Any], tuple[Any, Any, Any]]
+
+
+def _trig(*angles: Any) -> tuple[Callable[[Any], Any], Callable[[Any], Any]]:
+    """(cos, sin) fitting the angles: CasADi's for symbols, NumPy's for arrays, else math's."""
+    if any(isinstance(a, ca.SX | ca.MX | ca.DM) for a in angles):
+        return ca.cos, ca.sin
+    if any(isinstance(a, np.ndarray) for a in angles):
+        return np.cos, np.sin
+    return math.cos, math.sin
+
+
+def wrap_angle(a: Any) -> Any:
+    """Angle(s) a [rad] wrapped to (-pi, pi] as atan2(sin a, cos a).
+
+    A float gives a float (math), an array an array of its shape (NumPy).
+    """
+    if isinstance(a, np.ndarray):
+        return np.arctan2(np.sin(a), np.cos(a))
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def body_to_ned_rows(phi: Any, theta: Any, psi: Any) -> Rows:
+    """Rows of R_b^n(phi, theta, psi) (Fossen 2021 eq. 2.18), entries of the argument's kind.
+
+    ``R[i][j]``; the third row is R^T e_z, the NED down direction in {B}
+    (:func:`down_in_body`).
+    """
+    cos, sin = _trig(phi, theta, psi)
+    cf, sf = cos(phi), sin(phi)
+    ct, st = cos(theta), sin(theta)
+    cp, sp = cos(psi), sin(psi)
+    return ((cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st),
+            (sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf),
+            (-st, ct * sf, ct * cf))
+
+
+def down_in_body(phi: Any, theta: Any) -> tuple[Any, Any, Any]:
+    """R^T e_z = (-sin theta, cos theta sin phi, cos theta cos phi): NED down in {B}.
+
+    The direction gravity and buoyancy act along in body axes (Fossen 2021 eq. 4.6).
+    """
+    cos, sin = _trig(phi, theta)
+    return (-sin(theta), cos(theta) * sin(phi), cos(theta) * cos(phi))
+
+
+def body_to_ned(phi: Any, theta: Any, psi: Any) -> np.ndarray:
+    """R_b^n as a NumPy matrix (..., 3, 3), broadcast over the angles' shape [rad]
+    (Fossen 2021 eq. 2.18; :func:`models.kinematics.rotation_matrix` is the CasADi form)."""
+    rows = body_to_ned_rows(phi, theta, psi)
+    return np.stack([np.stack(np.broadcast_arrays(*row), axis=-1) for row in rows], axis=-2)
+
+
+def rot_z(psi: float) -> np.ndarray:
+    """Rotation about the z axis by psi [rad], (3, 3) (Fossen 2021 eq. 2.17)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yaw_to_ned(psi: float, x: float, y: float) -> tuple[float, float]:
+    """R(psi) [x, y]: a horizontal vector in the axes of a level vehicle at heading psi [rad],
+    in NED (the top-left block of :func:`rot_z`)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return c * x - s * y, s * x + c * y
+
+
+def ned_to_yaw(psi: float, x: float, y: float) -> tuple[float, float]:
+    """R(psi)^T [x, y]: a NED horizontal vector in the axes of a level vehicle at heading
+    psi [rad] (the inverse of :func:`yaw_to_ned`)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return c * x + s * y, -s * x + c * y
