@@ -10,6 +10,7 @@ same seed both give the same measurements (each sensor error has its own random 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ from estimation.ekf import (
     velocity_aided,
 )
 from estimation.geometry import euler_to_rot
+from estimation.sensor_faults import SensorFault, SensorFaultInjector, SensorMonitor
 from estimation.sensors import SensorRig, SensorSpecs
 
 
@@ -57,12 +59,24 @@ class Navigator:
     perturb_initial : bool
         Start from x0 minus an error drawn from P0 (True), or from x0 exactly.
     tuning : FilterTuning, optional
+    faults : sequence of SensorFault, optional
+        Sensor faults injected into the aiding measurements
+        (:mod:`estimation.sensor_faults`).
+
+    Attributes
+    ----------
+    monitor : SensorMonitor
+        What was screened out before the filter: non-finite readings (counted), frozen and
+        stale sensors (events).
     """
 
     def __init__(self, specs: SensorSpecs, dt: float, seed: int, g: float, x0: np.ndarray,
                  filter_specs: SensorSpecs | None = None, perturb_initial: bool = True,
-                 tuning: FilterTuning = DEFAULT_TUNING) -> None:
+                 tuning: FilterTuning = DEFAULT_TUNING,
+                 faults: Sequence[SensorFault] = ()) -> None:
         self.rig = SensorRig(specs, dt, seed, g)
+        self.injector = SensorFaultInjector(faults, dt) if faults else None
+        self.monitor = SensorMonitor(specs)
         fspecs = filter_specs or specs
         P0 = initial_covariance(fspecs, tuning)
         invariant = velocity_aided(fspecs)
@@ -79,10 +93,14 @@ class Navigator:
         batch = self.rig.sample(self._pair, self.k)
         self.ekf.propagate(batch.dtheta[0].tolist(), batch.dvel[0].tolist())
         self.k += 1
-        observations = {name: values[0] for name, (idx, values) in batch.aiding.items()
-                        if len(idx)}
+        aiding = batch.aiding if self.injector is None else self.injector.apply(batch.aiding)
+        t = self.k * self.dt
+        observations = {name: values[0] for name, (idx, values) in aiding.items() if len(idx)}
         if observations:
-            self.ekf.correct(self.k * self.dt, observations)
+            observations = self.monitor.screen(t, observations)
+        self.monitor.check(t)
+        if observations:
+            self.ekf.correct(t, observations)
 
     def x_hat(self) -> np.ndarray:
         """Current estimate as a 6-DOF state (12,)."""

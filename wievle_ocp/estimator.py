@@ -15,8 +15,10 @@ package depends on nothing above the models.
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +27,10 @@ import numpy as np
 from estimation.config import EstimatorConfig
 from estimation.geometry import wrap_angle
 from estimation.navigation import Navigator
+from estimation.sensor_faults import SensorFault
 from models.dynamics import STATE_NAMES_6DOF
 from models.params import VehicleParams
+from wievle_ocp.failsafe import NavHealth, SafetyResult
 from wievle_ocp.results import SimResult
 
 
@@ -40,7 +44,7 @@ def thrust_rate(result: SimResult) -> np.ndarray:
 
 
 @dataclass(frozen=True, kw_only=True)
-class NavSimResult(SimResult):
+class NavSimResult(SafetyResult):
     """A closed-loop run whose controller saw the EKF estimate.
 
     Attributes
@@ -59,6 +63,11 @@ class NavSimResult(SimResult):
         Divergence events (t, kind, sensor, factor).
     estimator_time_s : (m,) array
         Wall time of each IMU interval's estimator step (sensors + filter) [s].
+    sensor_events : tuple of dict
+        Sensor health changes (t, sensor, kind: "non-finite", "frozen", "stale",
+        "recovered"; :class:`estimation.sensor_faults.SensorMonitor`).
+    non_finite : dict
+        Sensor -> non-finite readings rejected before the filter.
     """
 
     x_hat: np.ndarray
@@ -68,6 +77,8 @@ class NavSimResult(SimResult):
     sensors: dict[str, dict[str, int]]
     divergence: tuple[dict[str, Any], ...]
     estimator_time_s: np.ndarray
+    sensor_events: tuple[dict[str, Any], ...] = ()
+    non_finite: dict[str, int] = field(default_factory=dict)
 
     def columns(self) -> dict[str, np.ndarray]:
         """The SimResult columns plus the estimate (``x_hat``, ``y_hat``, ...)."""
@@ -90,6 +101,8 @@ class NavSimResult(SimResult):
             "rejections": {k: v["rejected"] for k, v in self.sensors.items()},
             "accepted": {k: v["accepted"] for k, v in self.sensors.items()},
             "divergence_events": list(self.divergence),
+            "non_finite_rejected": dict(self.non_finite),
+            "sensor_events": list(self.sensor_events),
             "position_error_rms_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3]**2, axis=1)))),
             "horizontal_error_max_m": float(np.max(np.hypot(err[:, 0], err[:, 1]))),
             "depth_error_rms_m": float(np.sqrt(np.mean(err[:, 2]**2))),
@@ -127,6 +140,8 @@ class HarnessEstimator:
         Number of IMU intervals in the run.
     x0 : (12,) array
         True initial state.
+    faults : sequence of SensorFault, optional
+        The scenario's ``[[sensor_fault]]`` entries.
 
     Attributes
     ----------
@@ -135,11 +150,12 @@ class HarnessEstimator:
     """
 
     def __init__(self, config: EstimatorConfig, params: VehicleParams, n_samples: int,
-                 x0: np.ndarray) -> None:
+                 x0: np.ndarray, faults: Sequence[SensorFault] = ()) -> None:
         self.config = config
         self.dt = 1.0 / config.imu_hz
         self.navigator = Navigator(config.specs(), self.dt, config.seed,
-                                   params.hydrostatics.g_m_s2, x0)
+                                   params.hydrostatics.g_m_s2, x0, faults=faults)
+        self._divergence_seen = 0
         self.time_s = np.zeros(n_samples)
         self.imu_t = np.zeros(n_samples)
         self._k = 0
@@ -148,6 +164,19 @@ class HarnessEstimator:
     def x_hat(self) -> np.ndarray:
         """The current estimate (12,)."""
         return self.navigator.x_hat()
+
+    def health(self) -> NavHealth:
+        """The filter's health for the navigation failsafe: position sigmas of the last
+        propagated covariance (at most the filter's ``covariance_dt_s`` = 0.2 s old; read, not
+        propagated, so that asking does not change the filter), the divergence events since
+        the last call and the sensors stale or frozen now."""
+        ekf = self.navigator.ekf
+        P = ekf.kf.P
+        new = ekf.divergence[self._divergence_seen:]
+        self._divergence_seen = len(ekf.divergence)
+        lost = tuple(name for name, state in self.navigator.monitor.lost.items() if state)
+        return NavHealth(math.sqrt(P[0, 0] + P[1, 1]), math.sqrt(P[2, 2]),
+                         tuple(e.sensor for e in new), lost)
 
     def sample(self, t: float, x: np.ndarray) -> None:
         """The IMU sample at time t [s] with the true state x (12,) there: propagate over
@@ -163,9 +192,10 @@ class HarnessEstimator:
         """The run's result with the estimator logs attached (``x_hat``: the estimates
         the controller received, one per control step)."""
         ekf = self.navigator.ekf
+        monitor = self.navigator.monitor
         suite = self.config.specs().suite
         return NavSimResult(
-            **{f: getattr(base, f) for f in SimResult.__dataclass_fields__},
+            **{f: getattr(base, f) for f in type(base).__dataclass_fields__},
             x_hat=x_hat,
             imu_t=self.imu_t[:self._k].copy(),
             aiding_t={name: np.array(log.t) for name, log in ekf.sensors.items()
@@ -175,11 +205,14 @@ class HarnessEstimator:
                      for name, log in ekf.sensors.items() if name in suite},
             divergence=tuple(asdict(e) for e in ekf.divergence),
             estimator_time_s=self.time_s[:self._k].copy(),
+            sensor_events=tuple(asdict(e) for e in monitor.events),
+            non_finite=dict(monitor.non_finite),
         )
 
 
 def estimator_for(config: EstimatorConfig, params: VehicleParams, duration_s: float,
-                  x0: np.ndarray) -> HarnessEstimator | None:
+                  x0: np.ndarray, faults: Sequence[SensorFault] = ()
+                  ) -> HarnessEstimator | None:
     """The harness estimator of an estimator entry, or None when the controller sees the
     truth.
 
@@ -192,7 +225,10 @@ def estimator_for(config: EstimatorConfig, params: VehicleParams, duration_s: fl
         Length of the run [s] (sizes the logs).
     x0 : (12,) array
         True initial state.
+    faults : sequence of SensorFault, optional
+        Sensor faults (ignored when the controller sees the truth).
     """
     if config.kind == "truth":
         return None
-    return HarnessEstimator(config, params, int(round(duration_s * config.imu_hz)) + 1, x0)
+    return HarnessEstimator(config, params, int(round(duration_s * config.imu_hz)) + 1, x0,
+                            faults)

@@ -33,6 +33,13 @@ A scenario file (degrees only here, at the user-facing edge; SI inside)::
     kind = "ekf"                 # "truth" (default) | "ekf"; also imu, suite, gps, seed
     [compute]                    # optional: computation delay, see wievle_ocp.compute
     delay = "measured"
+    [failsafe]                   # optional: navigation failsafe, see wievle_ocp.failsafe
+    behaviour = "hold"           # "hold" (default) | "surface" | "off"
+    [[sensor_fault]]             # optional: see estimation.sensor_faults
+    sensor = "dvl"
+    kind = "dropout"             # "dropout" | "frozen" | "nan" | "step"
+    at = 20.0
+    duration = 30.0
 
 Instead of the ``controller = NAME`` string, a table gives the controller its own model of
 the vehicle (model mismatch; the plant stays the scenario's ``preset`` and ``[params]``)::
@@ -70,18 +77,20 @@ from controllers import controller_names
 from controllers.cascade import check_gains_file
 from controllers.mpc_config import load_mpc_config
 from estimation.config import estimator_config
+from estimation.sensor_faults import SensorFault, sensor_faults
 from models.environment import Environment, environment_from_dict
 from models.params import ParameterError, VehicleParams, load_params
 from models.thrusters import thruster_geometry
 from models.validation import Fields, InputError, did_you_mean, read_toml
 from wievle_ocp.compute import ComputeModel, compute_model
+from wievle_ocp.failsafe import FailsafeConfig, failsafe_config
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 REFERENCE_KINDS = ("pose", "velocity", "thrust")
 THRUST_LEVELS = ("full", "reverse", "off", "hover", "static_depth_hold", "balance")
 _TOP_KEYS = {"name", "description", "preset", "duration", "controller", "params", "rates",
              "initial", "reference", "disturbance", "fault", "constraints", "estimator",
-             "compute"}
+             "compute", "failsafe", "sensor_fault"}
 
 
 class ScenarioError(InputError):
@@ -122,6 +131,10 @@ class Scenario:
     controller_mpc, controller_gains : str or None
         ``[controller] mpc`` / ``gains``: the MPC/LQR settings and PID gains file (preset
         name or TOML path); None: the controller model's preset's own.
+    failsafe : FailsafeConfig
+        ``[failsafe]``: the navigation failsafe (acts when the controller sees an estimate).
+    sensor_faults : tuple of SensorFault
+        ``[[sensor_fault]]``: faults of the aiding sensors (with an estimator).
     """
 
     name: str
@@ -145,6 +158,8 @@ class Scenario:
     compute: ComputeModel = field(default_factory=ComputeModel)
     controller_mpc: str | None = None
     controller_gains: str | None = None
+    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    sensor_faults: tuple[SensorFault, ...] = ()
 
     def vehicle_params(self) -> VehicleParams:
         """The plant: the scenario's preset with its ``[params]`` overrides applied."""
@@ -413,6 +428,8 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
     preset = _relative_to(check.text(raw["preset"], "preset", "a preset name or path"), source)
     try:
         compute = compute_model(raw.get("compute"))
+        failsafe = failsafe_config(raw.get("failsafe"))
+        faults_of_sensors = sensor_faults(raw.get("sensor_fault", []), duration)
     except InputError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
 
@@ -443,6 +460,8 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
         controller_model=controller_model,
         controller_overrides=dict(controller_overrides),
         compute=compute,
+        failsafe=failsafe,
+        sensor_faults=faults_of_sensors,
     ).with_tuning(mpc, gains)
     params = scenario.vehicle_params()  # surface parameter errors now, naming the scenario
     if scenario.mismatched:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -37,6 +37,13 @@ from models.params import VehicleParams
 from models.trim import trim
 from wievle_ocp.compute import ComputeError, DelayClock
 from wievle_ocp.estimator import NavSimResult, estimator_for
+from wievle_ocp.failsafe import (
+    BottomGuard,
+    FailsafeEvent,
+    HoldLaw,
+    NavigationFailsafe,
+    SafetyResult,
+)
 from wievle_ocp.plant import PlantStepper, is_preset
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import Scenario, ScenarioError, whole_plant_steps
@@ -146,7 +153,9 @@ def simulate(
     Returns
     -------
     SimResult
-        A :class:`wievle_ocp.estimator.NavSimResult` when an estimator ran.
+        A :class:`wievle_ocp.estimator.NavSimResult` when an estimator ran, else a
+        :class:`wievle_ocp.failsafe.SafetyResult` when the scenario has a seabed (a finite
+        ``[constraints] depth`` maximum), else a plain SimResult.
 
     Raises
     ------
@@ -168,7 +177,8 @@ def simulate(
     config = estimator_config(scenario.extra.get("estimator"))
     if estimator is not None:
         config = estimator_config({**asdict(config), "kind": estimator})
-    nav = estimator_for(config, plant_params, scenario.duration, scenario.initial_state)
+    nav = estimator_for(config, plant_params, scenario.duration, scenario.initial_state,
+                        scenario.sensor_faults)
     sched = make_schedule(scenario.plant_hz, controller.dt, None if nav is None else nav.dt,
                           scenario.duration)
     if jit is None:
@@ -219,6 +229,13 @@ class _Loop:
         self.invalid_reasons = dict.fromkeys(INVALID_REASONS, 0)
         self.controller_params = controller_params
         self._hover: np.ndarray | None = None   # the safe command's trim, found when needed
+        # vehicle failsafes (wievle_ocp.failsafe): navigation with an estimator, seabed guard
+        seabed = scenario.environment.depth_max_m
+        self.law = (HoldLaw(controller_params) if nav is not None or math.isfinite(seabed)
+                    else None)
+        self.failsafe = (NavigationFailsafe(scenario.failsafe, self.law) if nav is not None
+                         else None)
+        self.guard = BottomGuard(self.law, seabed) if math.isfinite(seabed) else None
         self._set_health_box(np.ones(4))
 
     def run(self) -> None:
@@ -310,7 +327,12 @@ class _Loop:
         else:
             x_in = self.x_log[k]
         elapsed = 0.0
-        if reason is None:
+        flown = False      # the navigation failsafe flies the vehicle instead of the controller
+        if reason is None and self.failsafe is not None:
+            flown = self.failsafe.check(t, self.nav.health(), x_in)
+            if flown:
+                cmd = self.failsafe.command(x_in)
+        if reason is None and not flown:
             tic = time.perf_counter()
             cmd = ctrl.step(t, x_in, self.ref_log[k])
             elapsed = time.perf_counter() - tic
@@ -324,9 +346,11 @@ class _Loop:
         if delay > self.budget_s + 1e-12:
             self.overrun[k] = True
             delay = self.budget_s
-            if reason is None:
+            if reason is None and not flown:
                 cmd = (np.asarray(ctrl.overrun(), dtype=float) if self.overrun_aware
                        else (self.cmd_log[k - 1] if k else np.zeros(4)))
+        if reason is None and self.guard is not None and np.isfinite(cmd).all():
+            cmd = self.guard.limit(t, x_in, cmd)
         if reason is None:
             if not np.isfinite(cmd).all():
                 reason = "command_not_finite"
@@ -352,6 +376,8 @@ class _Loop:
         self._health = np.array(health, dtype=float)
         self._box_lo = t.t_rev_n * self._health - BOX_TOL_N
         self._box_hi = t.t_fwd_n * self._health + BOX_TOL_N
+        if self.law is not None:
+            self.law.set_health(self._health)
 
     def _safe_command(self) -> np.ndarray:
         """The command that replaces an invalid one [N]: neutral (zero) thrust at the
@@ -389,7 +415,23 @@ class _Loop:
             invalid_commands=self.invalid,
             invalid_command_reasons=dict(self.invalid_reasons),
         )
+        if self.law is not None:
+            base = self._safety_result(base)
         if self.nav is None:
             return base
         result: NavSimResult = self.nav.result(base, self.x_hat_log)
         return result
+
+    def _safety_result(self, base: SimResult) -> SafetyResult:
+        """The result with the failsafe settings, its events and the seabed guard's."""
+        events = list(self.failsafe.events) if self.failsafe is not None else []
+        guard = self.guard
+        if guard is not None and guard.first_t is not None:
+            events.append(FailsafeEvent(guard.first_t, "seabed", f"heave demand capped to "
+                                        f"stop at {guard.z_limit:g} m", "heave capped"))
+        return SafetyResult(
+            **{f.name: getattr(base, f.name) for f in fields(SimResult)},
+            failsafe=asdict(self.scenario.failsafe) if self.failsafe is not None else {},
+            failsafe_events=tuple(asdict(e) for e in sorted(events, key=lambda e: e.t)),
+            seabed_guard_steps=guard.steps if guard is not None else 0,
+        )
