@@ -68,6 +68,9 @@ class NavSimResult(SafetyResult):
         "recovered"; :class:`estimation.sensor_faults.SensorMonitor`).
     non_finite : dict
         Sensor -> non-finite readings rejected before the filter.
+    sigma : (n, 2) array
+        Horizontal and depth position sigma [m] the failsafe saw at each control step
+        (:meth:`HarnessEstimator.health`).
     """
 
     x_hat: np.ndarray
@@ -79,12 +82,16 @@ class NavSimResult(SafetyResult):
     estimator_time_s: np.ndarray
     sensor_events: tuple[dict[str, Any], ...] = ()
     non_finite: dict[str, int] = field(default_factory=dict)
+    sigma: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The SimResult columns plus the estimate (``x_hat``, ``y_hat``, ...)."""
+        """The SimResult columns plus the estimate (``x_hat``, ``y_hat``, ...) and its
+        position sigmas (``sigma_xy_m``, ``sigma_z_m``)."""
         cols = super().columns()
         for i, name in enumerate(STATE_NAMES_6DOF):
             cols[f"{name}_hat"] = self.x_hat[:, i]
+        if len(self.sigma) == len(self.t):
+            cols["sigma_xy_m"], cols["sigma_z_m"] = self.sigma[:, 0], self.sigma[:, 1]
         return cols
 
     def estimator_metrics(self) -> dict[str, Any]:
@@ -156,6 +163,7 @@ class HarnessEstimator:
         self.navigator = Navigator(config.specs(), self.dt, config.seed,
                                    params.hydrostatics.g_m_s2, x0, faults=faults)
         self._divergence_seen = 0
+        self._sigma: list[tuple[float, float]] = []
         self.time_s = np.zeros(n_samples)
         self.imu_t = np.zeros(n_samples)
         self._k = 0
@@ -175,8 +183,10 @@ class HarnessEstimator:
         new = ekf.divergence[self._divergence_seen:]
         self._divergence_seen = len(ekf.divergence)
         lost = tuple(name for name, state in self.navigator.monitor.lost.items() if state)
-        return NavHealth(math.sqrt(P[0, 0] + P[1, 1]), math.sqrt(P[2, 2]),
-                         tuple(e.sensor for e in new), lost)
+        health = NavHealth(math.sqrt(P[0, 0] + P[1, 1]), math.sqrt(P[2, 2]),
+                           tuple(e.sensor for e in new), lost)
+        self._sigma.append((health.sigma_xy_m, health.sigma_z_m))
+        return health
 
     def sample(self, t: float, x: np.ndarray) -> None:
         """The IMU sample at time t [s] with the true state x (12,) there: propagate over
@@ -207,6 +217,7 @@ class HarnessEstimator:
             estimator_time_s=self.time_s[:self._k].copy(),
             sensor_events=tuple(asdict(e) for e in monitor.events),
             non_finite=dict(monitor.non_finite),
+            sigma=np.array(self._sigma + self._sigma[-1:]).reshape(-1, 2),
         )
 
 

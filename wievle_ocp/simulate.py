@@ -328,8 +328,9 @@ class _Loop:
             x_in = self.x_log[k]
         elapsed = 0.0
         flown = False      # the navigation failsafe flies the vehicle instead of the controller
+        health = self.nav.health() if self.nav is not None else None
         if reason is None and self.failsafe is not None:
-            flown = self.failsafe.check(t, self.nav.health(), x_in)
+            flown = self.failsafe.check(t, health, x_in)
             if flown:
                 cmd = self.failsafe.command(x_in)
         if reason is None and not flown:
