@@ -14,9 +14,16 @@ import pytest
 from scipy.stats import chi2
 
 from estimation.ekf import (
+    BA_,
+    BC_,
+    BD_,
+    BG_,
     DEFAULT_TUNING,
     MEASUREMENTS,
     N_ERROR,
+    P_,
+    TH_,
+    V_,
     InsEkf,
     NavState,
     initial_covariance,
@@ -128,8 +135,18 @@ def test_transition_matches_the_linearised_mechanisation(survey_short, invariant
         d[i] = 1e-6
         numeric[:, i] = (fly(nav0.inject(d)).nav.minus(ref.nav)
                          - fly(nav0.inject(-d)).nav.minus(ref.nav)) / 2e-6
-    # Exact to first order for constant A; the interval means cost < 1 % of each block.
+    # Exact to first order for constant A; the interval means cost < 1 % of the largest entry.
     assert np.abs(numeric - Phi).max() < 0.01 * np.abs(Phi).max()
+    # Block by block, relative to each block: the small ones (position against the gyro bias,
+    # entries ~T^2 g / 6) must be right too, not only below 1 % of the largest entry. The
+    # mid-point v_hat and the summed C cost up to ~3 % of a block (second order in T); a
+    # missing or wrong-signed block is 100 % or more. Zero blocks stay zero (1e-8 floor:
+    # the finite differences' rounding).
+    blocks = (P_, V_, TH_, BA_, BG_, slice(BD_, BD_ + 1), slice(BC_, BC_ + 1))
+    for rows in blocks:
+        for cols in blocks:
+            n, a = numeric[rows, cols], Phi[rows, cols]
+            assert np.abs(n - a).max() <= 0.05 * np.abs(n).max() + 1e-8, (rows, cols)
     assert np.allclose(Q, Q.T) and np.all(np.linalg.eigvalsh(Q) > -1e-15)
 
 
@@ -154,7 +171,8 @@ def test_nees_in_its_band_for_90_percent_of_the_time_with_the_dvl(mission, imu, 
     results = [run_one(truth, StudyConfig("imu+depth+compass+dvl", imu), seed)
                for seed in range(runs)]
     nees = np.mean([r["nees"] for r in results], axis=0)
-    lo, hi = nees_band(runs)
+    # runs x NEES ~ chi-square with runs x 17 degrees of freedom: its 0.5 % and 99.5 % points.
+    lo, hi = chi2.ppf([0.005, 0.995], runs * N_ERROR) / runs
     inside = np.mean((nees >= lo) & (nees <= hi))
     assert inside >= 0.9, f"NEES in band {inside:.2f}, mean {nees.mean():.1f}"
 
@@ -462,6 +480,35 @@ def test_study_cli_rejects_too_few_runs(capsys):
     assert main(["study", "ekf", "--runs", "1", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "runs" in err
+
+
+def test_nees_band_is_the_two_sided_99_percent_chi_square_band():
+    for runs in (1, 12, 20):
+        expected = chi2.ppf([0.005, 0.995], runs * N_ERROR) / runs
+        assert nees_band(runs) == pytest.approx(tuple(expected), rel=1e-9)
+    assert nees_band(10, dof=3, probability=0.95) == pytest.approx(
+        tuple(chi2.ppf([0.025, 0.975], 30) / 10), rel=1e-9)
+
+
+def test_summary_nees_fraction_counts_the_samples_inside_the_band():
+    """summarise() on synthetic runs whose averaged NEES is inside the SciPy band for 3 of
+    8 samples (below it for 3, above for 2): the fraction is 3/8, the mean the mean."""
+    from types import SimpleNamespace
+
+    runs = 4
+    lo, hi = chi2.ppf([0.005, 0.995], runs * N_ERROR) / runs
+    nees = np.array([0.5 * lo, 0.9 * lo, lo + 0.01, 0.5 * (lo + hi), hi - 0.01, 1.2 * hi,
+                     0.1 * lo, 3.0 * hi])
+    t = np.arange(len(nees), dtype=float)
+
+    def run(k):
+        return {"t": t, "h_err": np.full(len(t), 0.1 * (k + 1)), "e_final": np.zeros(2),
+                "nees": nees, "last_gps_s": 0.0, "nis": {"depth": (t, np.ones(len(t)))},
+                "rejections": {"depth": 0}, "accepted": {"depth": len(t)}, "divergence": 0}
+
+    m = summarise(SimpleNamespace(distance_m=0.0), [run(k) for k in range(runs)])
+    assert m["nees_in_bounds_fraction"] == pytest.approx(3 / 8)
+    assert m["nees_mean"] == pytest.approx(nees.mean())
 
 
 def test_study_metrics_have_the_report_keys(survey_short):

@@ -97,6 +97,33 @@ def test_physical_cant_gives_pure_yaw_from_paired_thrusters():
     assert (B @ np.array([10.0, 20.0, 10.0, 20.0]))[5] < 0.0
 
 
+@pytest.mark.parametrize("preset", ["thesis", "physical"])
+@pytest.mark.parametrize("cant_deg", [-12.0, 10.0])
+def test_nozzle_cant_turns_the_thrust_line_to_add_to_the_reaction_torque(preset, cant_deg):
+    """A cant gamma tilts each thrust line by gamma about its radial line, towards the
+    tangent: d_i . d0_i = cos(gamma), no radial component, unit length. Its lever arm
+    R cos(el) sin(gamma) about z adds to the propeller's reaction torque with the spin's sign:
+    N_i = s_i (R cos(el) sin(gamma) + k_m a_z) with a_z = cos(gamma) sin(el) along a canted
+    shaft, 1 for the thesis's body-z axis (eq. 37). Equal thrusts still give no horizontal
+    force or yaw."""
+    params = load_params(preset, {"thrusters": {"cant_deg": cant_deg}})
+    t = params.thrusters
+    geo = thruster_geometry(params)
+    el, gamma, R = math.radians(t.elevation_deg), math.radians(cant_deg), params.hull.radius_m
+    az = np.radians(t.azimuth_deg)
+    d0 = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az),
+                          np.full(4, math.sin(el))])
+    assert np.allclose(np.linalg.norm(geo.directions, axis=1), 1.0, atol=1e-12)
+    assert np.allclose(np.sum(geo.directions * d0, axis=1), math.cos(gamma), atol=1e-12)
+    assert np.allclose(geo.positions_m, -R * d0, atol=1e-12)
+    a_z = math.cos(gamma) * math.sin(el) if t.reaction_axis == "thrust" else 1.0
+    expected = np.asarray(t.spin) * (R * math.cos(el) * math.sin(gamma)
+                                     + t.reaction_torque_m * a_z)
+    assert np.allclose(geo.B[5], expected, atol=1e-12)
+    equal = geo.B @ np.full(4, 10.0)
+    assert np.allclose(equal[[0, 1, 5]], 0.0, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- restoring
 
 def fossen_g(W, B, rg, rb, phi, theta):
@@ -131,6 +158,24 @@ def test_restoring_force_equals_fossen_eq_4_6(phi, theta, psi, z, rg, rb, rho):
     expected = fossen_g(W, B, rg, rb, phi, theta)
     # Same trigonometry in a different order: round-off ~1e-14 of B = 140 N.
     assert np.allclose(g, expected, rtol=1e-9, atol=1e-9 * B)
+
+
+@pytest.mark.parametrize("z", [-0.2, -0.15, -0.1, -0.03, 0.0, 0.05, 0.12, 0.15, 0.3])
+def test_waterline_buoyancy_is_the_submerged_volume_of_the_sphere(z):
+    """``surface = "waterline"`` (physical preset): buoyancy rho g V_sub with V_sub the part
+    of the sphere below z = 0, here the integral of the cross-sections pi (R^2 - s^2) over
+    the submerged heights s (centre at depth z: s from max(-z, -R) to R); level attitude,
+    so the heave row of g(eta) is B V_sub / V - W."""
+    from scipy.integrate import quad
+
+    params = load_params("physical")
+    assert params.hydrostatics.surface == "waterline"
+    R = params.hull.radius_m
+    lower = max(-z, -R)
+    v_sub = quad(lambda s: math.pi * (R * R - s * s), lower, R)[0] if lower < R else 0.0
+    fraction = v_sub / (4.0 / 3.0 * math.pi * R**3)
+    g = np.asarray(restoring_force(params, ca.DM([0.0, 0.0, z, 0.0, 0.0, 0.0]))).ravel()
+    assert g[2] == pytest.approx(params.buoyancy_n * fraction - params.weight_n, abs=1e-9)
 
 
 def test_thesis_eq12_buoyancy_moment_has_spurious_yaw():
@@ -432,6 +477,28 @@ def test_vehicle_drifts_with_the_current(preset, t_end):
     # of the physical preset exponentially (tau = 21.7 kg / 2 N s/m = 11 s).
     assert error[-1] < 1e-3
     assert np.max(np.abs(sol.y[3:5])) < 1e-9 and np.max(np.abs(sol.y[9:12])) < 1e-9
+
+
+def test_a_turning_vehicle_carried_by_the_current_keeps_the_currents_velocity():
+    """Galilean invariance (Fossen 2021 sec. 10.3): a neutral vehicle at rest in the water,
+    i.e. moving with a constant current over ground, feels no force from it however it
+    turns: nu_r = [0; omega], so drag and added-mass Coriolis on the linear axes vanish and
+    (M_RB + M_A) nu1_dot = M_RB nu_c_dot + M_A nu_c_dot, nu_c_dot = -omega x R^T v_c. Its
+    ground velocity R nu1 stays v_c while it yaws. The physical preset has added mass, so
+    the M_A nu_c_dot term is what keeps it there (0 for a vehicle that does not turn)."""
+    params = neutral_params("physical")
+    assert np.diag(params.M_A)[0] > 1.0
+    f = dynamics(params, 6, current=True)
+    v_c = np.array([0.3, -0.2, 0.05])
+    x0 = np.zeros(12)
+    x0[2], x0[5], x0[11] = 5.0, 0.3, 1.0           # yawing at 1 rad/s
+    x0[6:9] = np.asarray(rotation_matrix(0.0, 0.0, x0[5])).T @ v_c
+    sol = solve_ivp(lambda _t, x: np.asarray(f(x, np.zeros(4), v_c)).ravel(), (0.0, 5.0), x0,
+                    method="LSODA", t_eval=np.linspace(0.0, 5.0, 101), rtol=1e-10, atol=1e-12)
+    assert sol.success
+    ground = np.array([np.asarray(rotation_matrix(*x[3:6])) @ x[6:9] for x in sol.y.T])
+    assert np.abs(ground - v_c).max() < 1e-8
+    assert abs(sol.y[5, -1] - x0[5]) > 0.1          # it did turn (drag stops it at ~9 deg)
 
 
 # --------------------------------------------------------------------------- 4-DOF model
