@@ -274,3 +274,91 @@ def test_controller_status_and_wall_clearance_are_logged_and_counted():
     assert metrics["max_wall_violation_m"] == 0.0
     assert metrics["time_in_wall_s"] == 0.0
     assert np.isinf(simulate(load_scenario("hover")).wall_clearance_m).all()
+
+
+# --------------------------------------------------------------------------- metrics
+# On synthetic responses whose figures are known in closed form: a first-order step
+# y = 1 - exp(-t / tau) rises 10 -> 90 % in tau ln 9 and settles within 2 % at tau ln 50;
+# a second-order one with damping zeta overshoots by exp(-zeta pi / sqrt(1 - zeta^2)).
+
+DT_METRICS = 1e-3
+TAU = 0.8
+
+
+def _synthetic(kind, states, reference):
+    from wievle_ocp.results import SimResult
+
+    n = len(states)
+    t = np.arange(n) * DT_METRICS
+    return SimResult(
+        scenario="synthetic", controller="none", preset="thesis", reference_kind=kind, t=t,
+        x=states, reference=reference, thrust_cmd=np.zeros((n, 4)),
+        thrust_act=np.zeros((n, 4)), pwm=np.full((n, 4), 1500.0),
+        controller_time_s=np.full(n - 1, 1e-4), t_min=T_REV, t_max=T_FWD, rho_kg_m3=1000.0,
+        controller_status=np.array([], dtype=str), wall_clearance_m=np.full(n, np.inf))
+
+
+def _first_order(n=8000):
+    return 1.0 - np.exp(-np.arange(n) * DT_METRICS / TAU)
+
+
+def test_metrics_of_a_first_order_velocity_step():
+    from wievle_ocp.metrics import compute_metrics
+
+    y = _first_order()
+    x = np.zeros((len(y), 12))
+    x[:, 6] = 0.4 * y                                   # surge to 0.4 m/s
+    ref = np.tile([0.4, 0.0, 0.0, 0.0], (len(y), 1))
+    m = compute_metrics(_synthetic("velocity", x, ref))
+    assert m["rise_time_s"] == pytest.approx(TAU * math.log(9.0), abs=2 * DT_METRICS)
+    assert m["settling_time_s"] == pytest.approx(TAU * math.log(50.0), abs=2 * DT_METRICS)
+    assert m["overshoot_pct"] == 0.0
+    tail = y[int(0.9 * len(y)):]                        # the last 10 % of the run
+    assert m["steady_state_error_pct"] == pytest.approx(np.mean(1.0 - tail) * 100, rel=1e-3)
+
+
+def test_metrics_of_a_first_order_pose_step():
+    from wievle_ocp.metrics import compute_metrics
+
+    y = _first_order()
+    x = np.zeros((len(y), 12))
+    x[:, 0], x[:, 1], x[:, 2] = 3.0 * y, 4.0 * y, 5.0  # 5 m away in the horizontal plane
+    ref = np.tile([3.0, 4.0, 5.0, 0.0], (len(y), 1))
+    m = compute_metrics(_synthetic("pose", x, ref))
+    assert m["rise_time_s"] == pytest.approx(TAU * math.log(9.0), abs=2 * DT_METRICS)
+    assert m["settling_time_s"] == pytest.approx(TAU * math.log(50.0), abs=2 * DT_METRICS)
+    assert m["overshoot_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert m["final_position_error_m"] == pytest.approx(5.0 * (1.0 - y[-1]), rel=1e-9)
+    assert m["iae"] == pytest.approx(5.0 * TAU * y[-1], rel=1e-4)   # int_0^T 5 e^{-t/tau} dt
+
+
+def test_overshoot_of_a_second_order_step():
+    from wievle_ocp.metrics import compute_metrics
+
+    zeta, wn = 0.3, 4.0
+    wd = wn * math.sqrt(1 - zeta**2)
+    t = np.arange(8000) * DT_METRICS
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2)
+                                      * np.sin(wd * t))
+    x = np.zeros((len(t), 12))
+    x[:, 11] = 0.5 * y                                  # yaw rate to 0.5 rad/s
+    ref = np.tile([0.0, 0.0, 0.0, 0.5], (len(t), 1))
+    m = compute_metrics(_synthetic("velocity", x, ref))
+    expected = 100.0 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert m["overshoot_pct"] == pytest.approx(expected, abs=0.01)
+
+
+def test_a_velocity_step_that_starts_at_its_command_has_settled_at_once():
+    """Already at the command (settling within 2 % of the commanded value): settled at 0 s,
+    no rise to time and no overshoot of a step of size zero. Dividing by (command - start)
+    reported no settling time at all."""
+    from wievle_ocp.metrics import compute_metrics
+
+    n = 2000
+    x = np.zeros((n, 12))
+    x[:, 6] = 0.3 * (1.0 + 0.01 * np.sin(np.arange(n) * DT_METRICS))   # within 1 %
+    ref = np.tile([0.3, 0.0, 0.0, 0.0], (n, 1))
+    m = compute_metrics(_synthetic("velocity", x, ref))
+    assert m["settling_time_s"] == 0.0
+    assert m["axes"]["u"]["rise_time_s"] is None and m["axes"]["u"]["overshoot_pct"] is None
+    assert m["steady_state_error_pct"] < 1.0

@@ -46,6 +46,7 @@ Definitions (all measured after the last reference change, ``t_ref``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -61,114 +62,150 @@ def _integrate(y: np.ndarray, t: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
 
-def _step_times(t: np.ndarray, progress: np.ndarray) -> tuple[float | None, float | None]:
-    """10-90 % rise time and 2 % settling time of a normalised response (0 -> 1)."""
+def _rise_time(t: np.ndarray, progress: np.ndarray) -> float | None:
+    """10-90 % rise time [s] of a normalised response (0 -> 1); None if it never rose."""
     above10 = np.nonzero(progress >= 0.1)[0]
     above90 = np.nonzero(progress >= 0.9)[0]
-    rise = float(t[above90[0]] - t[above10[0]]) if above90.size and above10.size else None
-    outside = np.nonzero(np.abs(1.0 - progress) > 0.02)[0]
+    return float(t[above90[0]] - t[above10[0]]) if above90.size and above10.size else None
+
+
+def _settling_time(t: np.ndarray, error_fraction: np.ndarray) -> float | None:
+    """Time [s] from t[0] after which the error stays within 2 % (``error_fraction``: the
+    error over the step's scale); None if it is still outside at the end."""
+    outside = np.nonzero(error_fraction > 0.02)[0]
     if outside.size == 0:
-        settle = 0.0
-    elif outside[-1] == len(t) - 1:
-        settle = None
-    else:
-        settle = float(t[outside[-1] + 1] - t[0])
-    return rise, settle
+        return 0.0
+    if outside[-1] == len(t) - 1:
+        return None
+    return float(t[outside[-1] + 1] - t[0])
 
 
-def compute_metrics(result: SimResult) -> dict[str, Any]:
-    """Metrics of a run as a JSON-ready dict (see the module docstring)."""
-    t, x, ref = result.t, result.x, result.reference
-    changes = np.nonzero(np.any(np.diff(ref, axis=0) != 0.0, axis=1))[0]
-    k0 = int(changes[-1] + 1) if changes.size else 0
-    ts, xs, rs = t[k0:], x[k0:], ref[k0:]
-    out: dict[str, Any] = {
-        "scenario": result.scenario,
-        "controller": result.controller,
-        "preset": result.preset,
-        "reference_kind": result.reference_kind,
-        "rise_time_s": None,
-        "settling_time_s": None,
-        "overshoot_pct": None,
-        "steady_state_error_pct": None,
-        "final_position_error_m": None,
-        "final_yaw_error_deg": None,
-        "iae": None,
-        "max_depth_deviation_m": None,
-        "crabbing_deg": None,
-        "yaw_travel_deg": None,
-    }
+def _last_step(result: SimResult) -> int:
+    """Index of the first sample after the last reference change (0 without one)."""
+    changes = np.nonzero(np.any(np.diff(result.reference, axis=0) != 0.0, axis=1))[0]
+    return int(changes[-1] + 1) if changes.size else 0
+
+
+# --------------------------------------------------------------------------- metrics
+# Each function below takes the run and returns some of its metrics; compute_metrics merges
+# them in order. A new metric is one more function in METRICS.
+
+def identity_metrics(result: SimResult) -> dict[str, Any]:
+    """What the run was: scenario, controller, preset, reference kind."""
+    return {"scenario": result.scenario, "controller": result.controller,
+            "preset": result.preset, "reference_kind": result.reference_kind}
+
+
+def response_metrics(result: SimResult) -> dict[str, Any]:
+    """Step-response metrics after the last reference change (module docstring), by kind."""
+    out: dict[str, Any] = dict.fromkeys(
+        ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_pct",
+         "final_position_error_m", "final_yaw_error_deg", "iae", "max_depth_deviation_m",
+         "crabbing_deg", "yaw_travel_deg"))
     if result.reference_kind == "pose":
-        err = xs[:, 0:3] - rs[:, 0:3]
-        dist = np.linalg.norm(err, axis=1)
-        d0 = dist[0]
-        if d0 > 1e-9:
-            rise, settle = _step_times(ts - ts[0], 1.0 - dist / d0)
-            approach = -err[0] / d0
-            past = err @ approach
-            out["overshoot_pct"] = float(max(0.0, past.max()) / d0 * 100.0)
-            out["rise_time_s"], out["settling_time_s"] = rise, settle
-        yaw_err = wrap_angle(xs[:, 5] - rs[:, 3])
-        out["final_position_error_m"] = float(dist[-1])
-        out["final_yaw_error_deg"] = float(np.degrees(abs(yaw_err[-1])))
-        out["iae"] = _integrate(dist, ts)
-        depth_err = np.abs(x[:, 2] - ref[:, 2])
-        acquired = np.nonzero(depth_err <= 0.05)[0]
-        out["max_depth_deviation_m"] = (float(depth_err[acquired[0]:].max())
-                                        if acquired.size else float(depth_err.max()))
-        yaw_change = np.degrees(np.unwrap(xs[:, 5]) - xs[0, 5])
-        out["yaw_travel_deg"] = float(np.abs(yaw_change).max())
-        horizontal = np.linalg.norm(err[:, 0:2], axis=1)
-        if horizontal[0] > 1e-9:
-            halfway = np.nonzero(horizontal <= 0.5 * horizontal[0])[0]
-            before = yaw_change[:halfway[0]] if halfway.size else yaw_change
-            out["crabbing_deg"] = float(np.abs(before).max())
+        out.update(pose_metrics(result))
     elif result.reference_kind == "velocity":
-        vel = xs[:, list(_VEL_COLUMNS)]
-        axes = np.nonzero(np.abs(rs[-1]) > 1e-9)[0]
-        per_axis = {}
-        for a in axes:
-            cmd = rs[-1, a]
-            start = vel[0, a]
-            progress = (vel[:, a] - start) / (cmd - start)
-            rise, settle = _step_times(ts - ts[0], progress)
-            tail = ts >= ts[0] + 0.9 * (ts[-1] - ts[0])
-            per_axis["uvwr"[a]] = {
-                "rise_time_s": rise,
-                "settling_time_s": settle,
-                "overshoot_pct": float(max(0.0, (progress.max() - 1.0) * 100.0)),
-                "steady_state_error_pct": float(
-                    np.mean(np.abs(vel[tail, a] - cmd)) / abs(cmd) * 100.0),
-            }
-        out["axes"] = per_axis
-        for key in ("rise_time_s", "settling_time_s", "overshoot_pct",
-                    "steady_state_error_pct"):
-            vals = [m[key] for m in per_axis.values()]
-            out[key] = None if (not vals or None in vals) else float(max(vals))
-        out["iae"] = _integrate(np.abs(vel[:, axes] - rs[:, axes]).sum(axis=1), ts)
-        if abs(ref[-1, 2]) < 1e-9:
-            out["max_depth_deviation_m"] = float(np.abs(x[:, 2] - x[0, 2]).max())
+        out.update(velocity_metrics(result))
     else:
-        out["max_depth_deviation_m"] = float(np.abs(x[:, 2] - x[0, 2]).max())
+        out["max_depth_deviation_m"] = float(np.abs(result.x[:, 2] - result.x[0, 2]).max())
+    return out
 
+
+def pose_metrics(result: SimResult) -> dict[str, Any]:
+    """Pose references: rise, settling, overshoot, final errors, IAE, depth deviation,
+    crabbing and yaw travel."""
+    t, x, ref = result.t, result.x, result.reference
+    k0 = _last_step(result)
+    ts, xs, rs = t[k0:], x[k0:], ref[k0:]
+    out: dict[str, Any] = {}
+    err = xs[:, 0:3] - rs[:, 0:3]
+    dist = np.linalg.norm(err, axis=1)
+    d0 = dist[0]
+    if d0 > 1e-9:
+        out["rise_time_s"] = _rise_time(ts - ts[0], 1.0 - dist / d0)
+        out["settling_time_s"] = _settling_time(ts - ts[0], dist / d0)
+        approach = -err[0] / d0
+        out["overshoot_pct"] = float(max(0.0, (err @ approach).max()) / d0 * 100.0)
+    yaw_err = wrap_angle(xs[:, 5] - rs[:, 3])
+    out["final_position_error_m"] = float(dist[-1])
+    out["final_yaw_error_deg"] = float(np.degrees(abs(yaw_err[-1])))
+    out["iae"] = _integrate(dist, ts)
+    depth_err = np.abs(x[:, 2] - ref[:, 2])
+    acquired = np.nonzero(depth_err <= 0.05)[0]
+    out["max_depth_deviation_m"] = (float(depth_err[acquired[0]:].max())
+                                    if acquired.size else float(depth_err.max()))
+    yaw_change = np.degrees(np.unwrap(xs[:, 5]) - xs[0, 5])
+    out["yaw_travel_deg"] = float(np.abs(yaw_change).max())
+    horizontal = np.linalg.norm(err[:, 0:2], axis=1)
+    if horizontal[0] > 1e-9:
+        halfway = np.nonzero(horizontal <= 0.5 * horizontal[0])[0]
+        before = yaw_change[:halfway[0]] if halfway.size else yaw_change
+        out["crabbing_deg"] = float(np.abs(before).max())
+    return out
+
+
+def velocity_metrics(result: SimResult) -> dict[str, Any]:
+    """Velocity references, per commanded axis and worst over them: rise time and overshoot
+    in % of the step, settling within 2 % and steady-state error in % of the command, IAE,
+    depth deviation when no heave is commanded."""
+    t, x, ref = result.t, result.x, result.reference
+    k0 = _last_step(result)
+    ts, xs, rs = t[k0:], x[k0:], ref[k0:]
+    vel = xs[:, list(_VEL_COLUMNS)]
+    axes = np.nonzero(np.abs(rs[-1]) > 1e-9)[0]
+    per_axis = {}
+    for a in axes:
+        cmd = rs[-1, a]
+        step = cmd - vel[0, a]
+        # A step that starts at its command has no rise and no overshoot in % of the step.
+        progress = (vel[:, a] - vel[0, a]) / step if abs(step) > 1e-9 * abs(cmd) else None
+        tail = ts >= ts[0] + 0.9 * (ts[-1] - ts[0])
+        per_axis["uvwr"[a]] = {
+            "rise_time_s": None if progress is None else _rise_time(ts - ts[0], progress),
+            "settling_time_s": _settling_time(ts - ts[0], np.abs(vel[:, a] - cmd) / abs(cmd)),
+            "overshoot_pct": (None if progress is None
+                              else float(max(0.0, (progress.max() - 1.0) * 100.0))),
+            "steady_state_error_pct": float(
+                np.mean(np.abs(vel[tail, a] - cmd)) / abs(cmd) * 100.0),
+        }
+    out: dict[str, Any] = {"axes": per_axis}
+    for key in ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_pct"):
+        vals = [m[key] for m in per_axis.values()]
+        out[key] = None if (not vals or None in vals) else float(max(vals))
+    out["iae"] = _integrate(np.abs(vel[:, axes] - rs[:, axes]).sum(axis=1), ts)
+    if abs(ref[-1, 2]) < 1e-9:
+        out["max_depth_deviation_m"] = float(np.abs(x[:, 2] - x[0, 2]).max())
+    return out
+
+
+def thrust_metrics(result: SimResult) -> dict[str, Any]:
+    """Saturation fraction, command extremes and the ideal propulsive energy."""
     cmd = result.thrust_cmd[:-1]
     at_limit = (cmd >= result.t_max - 1e-6) | (cmd <= result.t_min + 1e-6)
-    out["saturation_fraction"] = float(np.mean(np.any(at_limit, axis=1)))
-    out["thrust_min_n"] = float(cmd.min())
-    out["thrust_max_n"] = float(cmd.max())
     power = (np.abs(result.thrust_act) ** 1.5).sum(axis=1) / np.sqrt(
         2.0 * result.rho_kg_m3 * T200_DISK_AREA_M2)
-    out["energy_j"] = _integrate(power, t)
+    return {"saturation_fraction": float(np.mean(np.any(at_limit, axis=1))),
+            "thrust_min_n": float(cmd.min()), "thrust_max_n": float(cmd.max()),
+            "energy_j": _integrate(power, result.t)}
+
+
+def compute_time_metrics(result: SimResult) -> dict[str, Any]:
+    """Controller wall time, compute delay and overruns."""
     ms = result.controller_time_s * 1e3
-    out["controller_ms_median"] = float(np.median(ms))
-    out["controller_ms_p95"] = float(np.percentile(ms, 95))
     delay_ms = result.compute_delay_s * 1e3 if result.compute_delay_s.size else np.zeros(1)
-    out["compute_delay_ms_median"] = float(np.median(delay_ms))
-    out["compute_delay_ms_p95"] = float(np.percentile(delay_ms, 95))
-    out["compute_overruns"] = int(np.sum(result.overrun))
-    out["invalid_commands"] = int(result.invalid_commands)
-    out["invalid_command_reasons"] = {k: int(v) for k, v in
-                                      result.invalid_command_reasons.items()}
+    return {"controller_ms_median": float(np.median(ms)),
+            "controller_ms_p95": float(np.percentile(ms, 95)),
+            "compute_delay_ms_median": float(np.median(delay_ms)),
+            "compute_delay_ms_p95": float(np.percentile(delay_ms, 95)),
+            "compute_overruns": int(np.sum(result.overrun))}
+
+
+def health_metrics(result: SimResult) -> dict[str, Any]:
+    """Commands replaced by the safe command, the controller's model, its statuses."""
+    out: dict[str, Any] = {
+        "invalid_commands": int(result.invalid_commands),
+        "invalid_command_reasons": {k: int(v) for k, v in
+                                    result.invalid_command_reasons.items()}}
     if result.controller_preset:
         out["controller_model"] = result.controller_preset
     statuses, counts = np.unique(result.controller_status, return_counts=True)
@@ -176,12 +213,34 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
                                                                       strict=True)}
     out["solver_fallbacks"] = int(sum(c for s, c in zip(statuses, counts, strict=True)
                                       if str(s).startswith("fallback")))
-    clearance = result.wall_clearance_m
+    return out
+
+
+def wall_metrics(result: SimResult) -> dict[str, Any]:
+    """Closest clearance, deepest violation and time in a wall (None without walls)."""
+    clearance, t = result.wall_clearance_m, result.t
     finite = clearance[np.isfinite(clearance)] if clearance.size else clearance
-    out["min_wall_clearance_m"] = float(finite.min()) if finite.size else None
-    out["max_wall_violation_m"] = float(max(0.0, -finite.min())) if finite.size else None
-    out["time_in_wall_s"] = (float(np.sum(clearance[:-1] < 0.0) * (t[1] - t[0]))
-                             if finite.size else None)
-    out["final_state"] = {n: float(v) for n, v in zip("x y z phi theta psi u v w p q r".split(),
-                                                       x[-1], strict=True)}
+    return {
+        "min_wall_clearance_m": float(finite.min()) if finite.size else None,
+        "max_wall_violation_m": float(max(0.0, -finite.min())) if finite.size else None,
+        "time_in_wall_s": (float(np.sum(clearance[:-1] < 0.0) * (t[1] - t[0]))
+                           if finite.size else None)}
+
+
+def final_state_metrics(result: SimResult) -> dict[str, Any]:
+    """The last state, by name."""
+    return {"final_state": {n: float(v) for n, v in zip(
+        "x y z phi theta psi u v w p q r".split(), result.x[-1], strict=True)}}
+
+
+METRICS: tuple[Callable[[SimResult], dict[str, Any]], ...] = (
+    identity_metrics, response_metrics, thrust_metrics, compute_time_metrics,
+    health_metrics, wall_metrics, final_state_metrics)
+
+
+def compute_metrics(result: SimResult) -> dict[str, Any]:
+    """Metrics of a run as a JSON-ready dict (see the module docstring)."""
+    out: dict[str, Any] = {}
+    for metric in METRICS:
+        out.update(metric(result))
     return out
