@@ -184,7 +184,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``wievle identify`` on the CLI's subparsers."""
+    """Register ``wievle identify`` and ``wievle excite`` (:mod:`identification.excite`)
+    on the CLI's subparsers."""
+    from identification.excite import add_parser as add_excite_parser
+
+    add_excite_parser(sub)
     p = sub.add_parser("identify", help="fit preset parameters to flight logs")
     p.add_argument("logs", nargs="+", metavar="LOG",
                    help="timeseries.csv / timeseries.npz (wievle sim) or MAVLink .tlog")

@@ -33,6 +33,7 @@ component of at least ``participation`` in such a direction are named unidentifi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -233,18 +234,8 @@ def identify(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePara
     """
     M = settings.steps_per_interval
     n_p = len(fit)
-    theta = ca.SX.sym("theta", n_p)
-    rk4 = rk4_step_function(SymbolicVehicle(params, fit, theta), n_p, theta)
-    phi = _interval_function(rk4, M, n_p)
-    intervals, seg_nodes, last, guess = [], [], [], []
-    for log, sigma in zip(logs, noise, strict=True):
-        iv, sn, la, gu = _intervals(log, params, np.asarray(sigma), M, len(guess))
-        intervals += iv
-        seg_nodes += sn
-        last += la
-        guess += gu
-    if not intervals:
-        raise ValueError("logs: no usable segment (too short, or all at the surface)")
+    phi = _shooting(params, fit, M)
+    intervals, seg_nodes, last, guess = _assemble(logs, noise, params, M)
     n_int, n_nodes = len(intervals), len(guess)
     scale = np.array([p.scale for p in fit])
     th0 = np.array([p.initial for p in fit]) / scale
@@ -286,10 +277,64 @@ def identify(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePara
     cost = float(ca.Function("c", [w], [data_cost])(w_opt)) * 2.0
 
     info = _information(phi, intervals, seg_nodes, last, X_opt, value, n_p)
-    cov, unident, directions = _covariance(info, fit, scale, settings)
+    cov, unident, directions = covariance(info, fit, settings)
     n_res = int(np.count_nonzero(sqrt_w) + np.count_nonzero(sw_last))
     return Estimate(fit, value, cov, unident, directions, cost, n_res, len(seg_nodes),
                     status)
+
+
+def _shooting(params: VehicleParams, fit: tuple[FitParameter, ...], M: int) -> ca.Function:
+    """The interval map Phi of M RK4 steps with the fitted parameters as its last input."""
+    theta = ca.SX.sym("theta", len(fit))
+    rk4 = rk4_step_function(SymbolicVehicle(params, fit, theta), len(fit), theta)
+    return _interval_function(rk4, M, len(fit))
+
+
+def _assemble(logs: list[FlightLog], noise: list[np.ndarray], params: VehicleParams,
+              M: int) -> tuple[list[_Interval], list[tuple[int, int]], list, list[np.ndarray]]:
+    """The shooting intervals, segment node ranges, last-node measurements and node
+    guesses of all logs, nodes numbered across the logs.
+
+    Raises
+    ------
+    ValueError
+        No usable segment in the logs.
+    """
+    intervals, seg_nodes, last, guess = [], [], [], []
+    for log, sigma in zip(logs, noise, strict=True):
+        iv, sn, la, gu = _intervals(log, params, np.asarray(sigma), M, len(guess))
+        intervals += iv
+        seg_nodes += sn
+        last += la
+        guess += gu
+    if not intervals:
+        raise ValueError("logs: no usable segment (too short, or all at the surface)")
+    return intervals, seg_nodes, last, guess
+
+
+def expected_information(logs: list[FlightLog], noise: list[np.ndarray],
+                         params: VehicleParams, fit: tuple[FitParameter, ...],
+                         settings: IdentifySettings = IdentifySettings()) -> np.ndarray:
+    """Fisher information [SI] that noise-free logs would carry about ``fit`` (experiment
+    design, :mod:`identification.excite`).
+
+    The information :func:`identify` reports, F = J^T W J with the segments' initial states
+    eliminated (:func:`_information`), evaluated at the preset's values and at the logged
+    states instead of the fitted ones: the shooting nodes are the logged channels with the
+    thrust state at the previous sample's target (:func:`_guess`; off by the thrust lag's
+    transient, which moves the linearisation point, not the structure). With noise of
+    ``noise`` sigma, (F)^-1 is the Cramer-Rao bound of the estimate's covariance (Ljung 1999,
+    sec. 9.3; Goodwin & Payne 1977, Dynamic System Identification, ch. 6).
+
+    Raises
+    ------
+    ValueError
+        No usable segment in the logs.
+    """
+    M = settings.steps_per_interval
+    intervals, seg_nodes, last, guess = _assemble(logs, noise, params, M)
+    return _information(_shooting(params, fit, M), intervals, seg_nodes, last,
+                        np.column_stack(guess), np.array([p.initial for p in fit]), len(fit))
 
 
 def _information(phi: ca.Function, intervals: list[_Interval],
@@ -333,11 +378,13 @@ def _information(phi: ca.Function, intervals: list[_Interval],
     return 0.5 * (info + info.T)
 
 
-def _covariance(info: np.ndarray, fit: tuple[FitParameter, ...], scale: np.ndarray,
-                settings: IdentifySettings) -> tuple[np.ndarray, tuple[str, ...],
-                                                     tuple[dict, ...]]:
-    """Covariance (J^T W J)^-1 [SI] and the near-singular directions of the information."""
-    D = np.diag(scale)
+def covariance(info: np.ndarray, fit: tuple[FitParameter, ...],
+               settings: IdentifySettings = IdentifySettings()
+               ) -> tuple[np.ndarray, tuple[str, ...], tuple[dict, ...]]:
+    """Covariance (J^T W J)^-1 [SI] and the near-singular directions of the information
+    ``info`` [SI]: the unidentifiable parameter names and the directions (module
+    docstring)."""
+    D = np.diag([p.scale for p in fit])
     lam, V = np.linalg.eigh(D @ info @ D)
     floor = max(float(lam.max()), 1.0) * 1e-16
     lam_c = np.maximum(lam, floor)
@@ -355,6 +402,19 @@ def _covariance(info: np.ndarray, fit: tuple[FitParameter, ...], scale: np.ndarr
         directions.append({"rel_sigma": float(rel_sigma), "components": comps})
         names += [n for n in comps if n not in names]
     return cov, tuple(names), tuple(directions)
+
+
+def log_det_criterion(info: np.ndarray, fit: tuple[FitParameter, ...],
+                      settings: IdentifySettings = IdentifySettings()) -> float:
+    """D-optimality criterion log det(D F D + I / prior_sigma^2) of an information ``info``
+    [SI] in scaled units (D = diag of the scales; Goodwin & Payne 1977, sec. 6.4).
+
+    The prior term is the information of the estimator's weak prior: it keeps the
+    criterion finite, and comparable between designs, when a direction is not excited.
+    """
+    D = np.diag([p.scale for p in fit])
+    sign, logdet = np.linalg.slogdet(D @ info @ D + np.eye(len(fit)) / settings.prior_sigma**2)
+    return float(logdet) if sign > 0 else -math.inf
 
 
 def replay(log: FlightLog, params: VehicleParams) -> np.ndarray:

@@ -187,7 +187,7 @@ def _table_npz(path: Path) -> dict[str, np.ndarray]:
         raise LogError(f"{path}: not a readable .npz ({exc})") from None
 
 
-def _column(path: Path, table: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
+def _column(path: str | Path, table: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
     if name not in table:
         raise LogError(f"{path}: column {name!r}: missing (a wievle sim timeseries has t_s, "
                        f"{', '.join(CHANNELS)}, pwm_1..4)")
@@ -220,6 +220,19 @@ def read_table_log(path: str | Path, params: VehicleParams,
     """
     path = Path(path)
     table = _table_npz(path) if path.suffix == ".npz" else _table_csv(path)
+    return table_log(str(path), table, params, source)
+
+
+def table_log(path: str, table: dict[str, np.ndarray], params: VehicleParams,
+              source: str = "truth") -> FlightLog:
+    """A log from the columns of a ``wievle sim`` timeseries
+    (:meth:`wievle_ocp.results.SimResult.columns`, or a file's), named ``path``.
+
+    Raises
+    ------
+    LogError
+        A missing column, NaN, columns of different lengths.
+    """
     if "t_s" not in table:
         raise LogError(f"{path}: column 't_s': missing (not a wievle sim timeseries)")
     n = table["t_s"].shape[0]

@@ -1,7 +1,12 @@
-"""wievle identify: synthetic identification against known perturbed parameters.
+"""wievle excite + wievle identify: synthetic identification against known perturbed
+parameters, end to end.
 
-Oracle: the perturbation applied to the `physical` preset (drag x 1.3, added mass x 0.8,
-net buoyancy + 1 N through the displaced volume, thrust lag 80 ms), not the code under test.
+The experiment is designed by `wievle excite` on the nominal `physical` preset (as before a
+pool test), flown as it is written (`excitation.toml` plus a `[params]` table: the
+"real" vehicle) and identified from its CSV and its tlog with the `mems` IMU, depth and DVL
+noise. Oracle: the perturbation applied to the `physical` preset (drag x 1.3, added mass
+x 0.8, net buoyancy + 1 N through the displaced volume, thrust lag 80 ms), not the code
+under test.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from identification.estimate import IdentifySettings, _covariance
+from identification.estimate import covariance
 from identification.logs import read_log, segments
 from identification.model import SymbolicVehicle, parse_fit, state_derivative
 from models import load_params
@@ -33,6 +38,22 @@ TRUTH = {
 }
 FIT = ["drag.force_coefficient", "mass.added_mass_kg", "hydrostatics.displaced_volume_m3",
        "thrusters.lag_s", "mass.added_inertia_kgm2[2]"]
+
+PERTURBED = """
+[params]
+drag = {{ force_coefficient = {cd} }}
+mass = {{ added_mass_kg = [{ma}, {ma}, {ma}] }}
+hydrostatics = {{ displaced_volume_m3 = {vol} }}
+thrusters = {{ lag_s = 0.08 }}
+""".format(cd=TRUTH["drag.force_coefficient"], ma=TRUTH["mass.added_mass_kg[0]"],
+           vol=TRUTH["hydrostatics.displaced_volume_m3"])
+# A small design search (12 closed-loop candidates, ~7 s); `wievle excite` defaults to 48.
+EXCITE = ["--preset", "physical", "--population", "6", "--generations", "1", "--seed", "0"]
+# The depth-only run: what it fits, and the parameter it cannot see (no yaw motion at all:
+# equal thrusts on the four thrusters, whose reaction torques cancel).
+DEPTH_FIT = ["drag.force_coefficient", "mass.added_mass_kg[2]",
+             "hydrostatics.displaced_volume_m3", "thrusters.lag_s", "drag.linear_damping[5]"]
+YAW_DAMPING = "drag.linear_damping[5]"
 
 SCENARIO = """
 name = "{name}"
@@ -62,21 +83,30 @@ def _scenario(path: Path, name: str, first: list, steps: list[tuple[float, list]
     return path
 
 
+def _fly_perturbed(design: Path, out: Path, tlog: Path | None = None) -> Path:
+    """Fly `wievle excite`'s excitation.toml on the perturbed vehicle; its timeseries.csv."""
+    truth = design.parent / "perturbed.toml"
+    truth.write_text(design.read_text() + PERTURBED)
+    argv = ["sim", str(truth), "--out", str(out)]
+    assert main(argv + (["--tlog", str(tlog)] if tlog else [])) == 0
+    return out / "timeseries.csv"
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """An excitation run (pose steps in x, y, z, no yaw) and a validation run, simulated
-    on the perturbed plant with `wievle sim --tlog`."""
+    """The `wievle excite` experiment for FIT (x, y, z multisine under `pid`, 20 s, no yaw
+    reference) flown on the perturbed plant with `wievle sim --tlog`, and a validation run
+    of pose steps."""
     tmp = tmp_path_factory.mktemp("ident")
-    fit_sc = _scenario(tmp / "fit.toml", "ident-fit", [2.0, 0.0, 3.0, 0.0],
-                       [(5.0, [2.0, 2.0, 4.0, 0.0]), (10.0, [0.0, 2.0, 2.5, 0.0]),
-                        (15.0, [0.0, 0.0, 3.5, 0.0])])
+    assert main(["excite", *EXCITE, "--fit", *FIT, "--duration", "20", "--axes", "x", "y",
+                 "z", "--out", str(tmp / "design")]) == 0
+    csv = _fly_perturbed(tmp / "design" / "excitation.toml", tmp / "fit", tmp / "fit.tlog")
     val_sc = _scenario(tmp / "val.toml", "ident-val", [-1.5, 1.0, 3.5, 0.0],
                        [(8.0, [0.5, -1.0, 2.8, 0.0])])
-    assert main(["sim", str(fit_sc), "--out", str(tmp / "fit"), "--tlog",
-                 str(tmp / "fit.tlog")]) == 0
     assert main(["sim", str(val_sc), "--out", str(tmp / "val")]) == 0
-    return {"dir": tmp, "csv": tmp / "fit" / "timeseries.csv", "tlog": tmp / "fit.tlog",
-            "val": tmp / "val" / "timeseries.csv"}
+    return {"dir": tmp, "csv": csv, "tlog": tmp / "fit.tlog",
+            "val": tmp / "val" / "timeseries.csv",
+            "expected": tmp / "design" / "expected_ci.json"}
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +138,9 @@ def test_symbolic_model_equals_plant_model() -> None:
 
 
 def test_recovers_perturbed_parameters(csv_report: dict) -> None:
+    """Each perturbed parameter within its 95 % interval and 5 % (buoyancy 0.1 N), none
+    flagged."""
+    assert not set(TRUTH) & set(csv_report["unidentifiable"])
     est = csv_report["estimates"]
     for name, truth in TRUTH.items():
         e = est[name]
@@ -118,19 +151,62 @@ def test_recovers_perturbed_parameters(csv_report: dict) -> None:
     assert abs(buoyancy_err) < 0.1
 
 
-def test_flags_parameter_without_excitation(csv_report: dict) -> None:
-    """The excited parameters are not flagged; a direction the information matrix cannot
-    see (here built with a known null vector: b = -a) is named, with its members."""
-    assert not set(TRUTH) & set(csv_report["unidentifiable"])
+def test_expected_intervals_match_the_fit(csv_report: dict, runs: dict[str, Path]) -> None:
+    """The intervals `wievle excite` printed before the run (Cramer-Rao bound on the
+    nominal preset) are those the fit of the flown run reports, to a factor 2 (the
+    flown vehicle is not the designed one: lag 1.6 x, drag 1.3 x, added mass 0.8 x the
+    preset's, and its closed loop moves differently), and contain the truth."""
+    expected = json.loads(runs["expected"].read_text())
+    assert expected["unidentifiable"] == []
+    for name, truth in TRUTH.items():
+        e, got = expected["estimates"][name], csv_report["estimates"][name]
+        ratio = (got["ci95_high"] - got["value"]) / (e["ci95_high"] - e["value"])
+        assert 0.5 < ratio < 2.0, (name, ratio)
+        half = e["ci95_high"] - e["value"]
+        assert abs(got["value"] - truth) <= half, name
+
+
+def test_flags_parameter_without_excitation(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture) -> None:
+    """A depth-only `wievle excite` experiment has no yaw motion: the yaw damping is
+    flagged by the design (expected_ci.json) and by `wievle identify` on the flown run,
+    while drag, heave added mass, buoyancy and thrust lag, which heave excites, are
+    recovered within their intervals and 5 % (buoyancy 0.1 N) and not flagged."""
+    tmp = tmp_path
+    assert main(["excite", *EXCITE[:2], "--population", "5", "--generations", "0",
+                 "--fit", *DEPTH_FIT, "--duration", "12", "--axes", "z",
+                 "--out", str(tmp / "depth-design")]) == 0
+    assert "expected unidentifiable: drag.linear_damping[5]" in capsys.readouterr().out
+    design = json.loads((tmp / "depth-design" / "expected_ci.json").read_text())
+    assert design["unidentifiable"] == [YAW_DAMPING]
+    csv = _fly_perturbed(tmp / "depth-design" / "excitation.toml", tmp / "depth")
+    assert np.abs(np.loadtxt(csv, delimiter=",", skiprows=1, usecols=12)).max() < 1e-6  # r
+    out = tmp / "id-depth"
+    assert main(["identify", str(csv), "--preset", "physical", "--fit", *DEPTH_FIT,
+                 "--add-noise", "2", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["unidentifiable"] == [YAW_DAMPING]
+    for name in DEPTH_FIT[:4]:
+        e = rep["estimates"][name]
+        assert e["ci95_low"] <= TRUTH[name] <= e["ci95_high"], name
+        assert abs(e["value"] - TRUTH[name]) <= 0.05 * TRUTH[name], name
+    vol = rep["estimates"]["hydrostatics.displaced_volume_m3"]["value"]
+    assert abs(vol - TRUTH["hydrostatics.displaced_volume_m3"]) * RHO_G < 0.1
+
+
+def test_covariance_names_a_null_direction() -> None:
+    """A direction the information matrix cannot see (built with a known null vector
+    (0, 1, 1) in scaled units) is named, with its members only."""
     fit = parse_fit(BASE, ["drag.force_coefficient", "mass.added_mass_kg[0]",
                            "thrusters.lag_s"])
-    v = np.array([1.0, 0.0, 0.0])
-    info = np.diag([1e6, 1e6, 1e6]) - 1e6 * np.outer([0.0, 1.0, 1.0], [0.0, 1.0, 1.0]) / 2
+    null = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
+    info = 1e6 * (np.eye(3) - np.outer(null, null))
     scale = np.array([p.scale for p in fit])
-    info = info / np.outer(scale, scale)
-    _, names, directions = _covariance(info, fit, scale, IdentifySettings())
+    _, names, directions = covariance(info / np.outer(scale, scale), fit)
     assert set(names) == {"mass.added_mass_kg[0]", "thrusters.lag_s"}
-    assert len(directions) == 1 and v @ np.ones(3) == 1.0
+    assert len(directions) == 1
+    assert directions[0]["components"] == {"mass.added_mass_kg[0]": 1.0,
+                                           "thrusters.lag_s": 1.0}
 
 
 def test_outputs(csv_report: dict, runs: dict[str, Path]) -> None:

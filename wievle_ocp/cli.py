@@ -471,6 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     from identification.command import add_parser as add_identify_parser
 
     add_identify_parser(sub)
+    from tuning.command import add_parser as add_tune_parser
+
+    add_tune_parser(sub)
 
     p = sub.add_parser("all", help="run every study on its defaults (the main job)")
     p.add_argument("--out", default="results", help="output folder (default: results)")

@@ -1,0 +1,135 @@
+"""wievle tune pid: a small search, validated on scenarios it never flew.
+
+Oracles: the shipped gains flown by `wievle sim` on the validation scenario (the report's
+shipped number must be that run's cost, recomputed here from its metrics.json with the
+weights the report states), and the tuned file flown the same way through `--gains` and a
+scenario's `[controller] gains`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from controllers.cascade import load_pid_gains
+from tuning.space import tuning_space
+from wievle_ocp.cli import main
+
+TUNE = ["tune", "pid", "--preset", "physical", "--scenarios", "yaw-270", "pose-fig35",
+        "--validation", "pose-fig36", "--trials", "10", "--seed", "1"]
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tune") / "pid"
+    assert main([*TUNE, "--out", str(out)]) == 0
+    return out
+
+
+def _cost_from_metrics(metrics: dict, weights: dict, duration: float) -> float:
+    """The cost docs/tuning.md states, from a metrics.json (no wall, stable run)."""
+    settle = metrics["settling_time_s"]
+    assert metrics["invalid_commands"] == 0 and not metrics["max_wall_violation_m"]
+    return (weights["iae"] * metrics["iae"]
+            + weights["settling"] * (duration if settle is None else settle)
+            + weights["overshoot"] * metrics["overshoot_pct"]
+            + weights["depth"] * metrics["max_depth_deviation_m"]
+            + weights["saturation"] * metrics["saturation_fraction"]
+            + weights["energy"] * metrics["energy_j"])
+
+
+def _fly(argv: list[str], out: Path) -> dict:
+    assert main([*argv, "--out", str(out)]) == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_tuned_no_worse_on_validation(tuned: Path) -> None:
+    """Tuned <= shipped on the validation set, and the report says by how much."""
+    rep = json.loads((tuned / "report.json").read_text())
+    v = rep["validation"]
+    assert v["tuned_cost"] <= v["shipped_cost"]
+    assert v["improvement_pct"] == pytest.approx(
+        100 * (v["shipped_cost"] - v["tuned_cost"]) / v["shipped_cost"])
+    assert f"{v['improvement_pct']:.3g} % lower" in (tuned / "report.md").read_text() \
+        or v["kept"] == "shipped"
+    assert rep["history"][0]["values"] == rep["shipped_values"]   # shipped is candidate 0
+    assert rep["tuning"]["best_cost"] <= rep["tuning"]["shipped_cost"]
+    assert len(rep["history"]) == rep["candidates"] == 10
+    assert (tuned / "history.png").stat().st_size > 5_000
+
+
+def test_report_numbers_come_from_real_runs(tuned: Path, tmp_path: Path) -> None:
+    """The validation costs are those of `wievle sim pose-fig36` with the shipped gains and
+    with the written gains.toml (--gains), recomputed from their metrics.json."""
+    rep = json.loads((tuned / "report.json").read_text())
+    weights, v = rep["weights"], rep["validation"]
+    base = ["sim", "pose-fig36", "--preset", "physical", "--controller", "pid"]
+    shipped = _fly(base, tmp_path / "shipped")
+    assert _cost_from_metrics(shipped, weights, 60.0) == pytest.approx(v["shipped_cost"],
+                                                                        rel=1e-9)
+    flown = _fly([*base, "--gains", str(tuned / "gains.toml")], tmp_path / "tuned")
+    assert _cost_from_metrics(flown, weights, 60.0) == pytest.approx(v["tuned_cost"],
+                                                                      rel=1e-9)
+
+
+def test_gains_file_flies_from_a_scenario(tuned: Path, tmp_path: Path) -> None:
+    """`[controller] gains = FILE` in a scenario flies the same gains as --gains, and the
+    file has the shipped layout (both tables, every key) with the tuned values."""
+    raw = (Path(__file__).parents[1] / "wievle_ocp" / "scenarios" / "pose-fig36.toml"
+           ).read_text()
+    text = raw.replace('preset = "thesis"', 'preset = "physical"')
+    text += f'\n[controller]\nname = "pid"\ngains = "{tuned / "gains.toml"}"\n'
+    assert "[controller]" not in raw and 'controller = ' not in raw
+    sc = tmp_path / "fig36.toml"
+    sc.write_text(text)
+    a = _fly(["sim", str(sc)], tmp_path / "a")
+    b = _fly(["sim", "pose-fig36", "--preset", "physical", "--controller", "pid", "--gains",
+              str(tuned / "gains.toml")], tmp_path / "b")
+    assert a["iae"] == b["iae"] and a["energy_j"] == b["energy_j"]
+    written = tomllib.loads((tuned / "gains.toml").read_text())
+    shipped = tuning_space("pid", "physical").shipped
+    assert written.keys() == shipped.keys()
+    assert written["pid-thesis"] == shipped["pid-thesis"]
+    rep = json.loads((tuned / "report.json").read_text())
+    gains, limits = load_pid_gains(str(tuned / "gains.toml"))
+    assert gains.pose[0].kp == pytest.approx(rep["tuned_values"]["pose.xy.kp"])
+    assert limits.speed_max_m_s == pytest.approx(rep["tuned_values"]["limits.speed_max_m_s"])
+
+
+def test_same_seed_same_gains(tuned: Path, tmp_path: Path) -> None:
+    """A rerun with the same seed, in one process instead of a pool, writes the same
+    gains; another seed searches other candidates."""
+    again = tmp_path / "again"
+    assert main([*TUNE, "--jobs", "1", "--out", str(again)]) == 0
+    assert (again / "gains.toml").read_text() == (tuned / "gains.toml").read_text()
+    other = json.loads((tuned / "report.json").read_text())["history"]
+    assert main([*TUNE[:-1], "2", "--trials", "5", "--out", str(tmp_path / "s2")]) == 0
+    seed2 = json.loads((tmp_path / "s2" / "report.json").read_text())["history"]
+    assert seed2[0]["values"] == other[0]["values"]            # the shipped candidate
+    assert not math.isclose(seed2[1]["cost"], other[1]["cost"])
+
+
+def test_bad_requests_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    for argv, words in (
+            (["--validation", "pose-fig35"], ("--validation", "pose-fig35", "never")),
+            (["--scenarios", "vel-surge-pos"], ("--scenarios", "not a pose scenario")),
+            (["--scenarios", "pose-fig99"], ("--scenarios", "pose-fig99")),
+            (["--trials", "2"], ("--trials",))):
+        args = ["tune", "pid", "--scenarios", "pose-fig35", "--validation", "pose-fig36",
+                "--out", str(tmp_path / "o")]
+        for i in range(0, len(argv), 2):
+            j = args.index(argv[i]) if argv[i] in args else None
+            if j is None:
+                args += argv[i:i + 2]
+            else:
+                args[j + 1] = argv[i + 1]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and err.startswith("wievle: error:"), err
+        for w in words:
+            assert w in err, err
+    assert not (tmp_path / "o").exists()

@@ -1,0 +1,12 @@
+"""Automatic tuning of the controllers' gains and weights (``wievle tune``).
+
+A package of its own, like ``identification/``: a design tool above ``controllers/`` and
+``wievle_ocp/`` (it flies scenarios through the harness and the executor and writes files
+the controllers read), below the CLI. ``studies/`` holds studies that compare controllers
+as shipped; tuning changes them and writes new tuning files, so it is not one of them.
+
+- :mod:`tuning.space`: what is tuned per controller (the knobs, their ranges around the
+  shipped values) and the gains / MPC settings TOML written from a candidate;
+- :mod:`tuning.cost`: the stated cost of a run and of a scenario set, the scenario sets;
+- :mod:`tuning.command`: the optimiser, the validation, the report and the command.
+"""
