@@ -11,7 +11,7 @@ same seed both give the same measurements (each sensor error has its own random 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -75,7 +75,7 @@ class Navigator:
                  tuning: FilterTuning = DEFAULT_TUNING,
                  faults: Sequence[SensorFault] = ()) -> None:
         self.rig = SensorRig(specs, dt, seed, g)
-        self.injector = SensorFaultInjector(faults, dt) if faults else None
+        self.injector = SensorFaultInjector(faults, dt, seed) if faults else None
         self.monitor = SensorMonitor(specs)
         fspecs = filter_specs or specs
         P0 = initial_covariance(fspecs, tuning)
@@ -126,6 +126,9 @@ class NavRun:
     divergence : tuple of DivergenceEvent
     repairs : int
         Covariance eigenvalue repairs.
+    screened : dict
+        With sensor faults: ``non_finite`` (sensor -> readings rejected before the filter)
+        and ``events`` (:class:`~estimation.sensor_faults.SensorEvent`); else empty.
     """
 
     t: np.ndarray
@@ -135,12 +138,13 @@ class NavRun:
     sensors: dict[str, dict]
     divergence: tuple[DivergenceEvent, ...]
     repairs: int
+    screened: dict = field(default_factory=dict)
 
 
 def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int, g: float,
                    log_every: int = 100, filter_specs: SensorSpecs | None = None,
-                   perturb_initial: bool = True, tuning: FilterTuning = DEFAULT_TUNING
-                   ) -> NavRun:
+                   perturb_initial: bool = True, tuning: FilterTuning = DEFAULT_TUNING,
+                   faults: Sequence[SensorFault] = ()) -> NavRun:
     """Sensors and filter over a whole true trajectory.
 
     Parameters
@@ -149,8 +153,9 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
         True 6-DOF states at the IMU sample times (e.g. a harness run's ``x``).
     dt : float
         IMU interval [s].
-    specs, seed, g, filter_specs, perturb_initial, tuning
-        As for :class:`Navigator`.
+    specs, seed, g, filter_specs, perturb_initial, tuning, faults
+        As for :class:`Navigator`; with faults, the readings are screened by a
+        :class:`~estimation.sensor_faults.SensorMonitor` (its counts in ``NavRun.screened``).
     log_every : int
         Log every this many IMU samples (100: 1 Hz at 100 Hz).
 
@@ -160,6 +165,11 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
     """
     rig = SensorRig(specs, dt, seed, g)
     batch = rig.sample(states, 0)
+    aiding = batch.aiding
+    monitor = None
+    if faults:
+        aiding = SensorFaultInjector(faults, dt, seed).apply(aiding)
+        monitor = SensorMonitor(specs)
     fspecs = filter_specs or specs
     P0 = initial_covariance(fspecs, tuning)
     invariant = velocity_aided(fspecs)
@@ -168,7 +178,7 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
     ekf = InsEkf(fspecs, nav0, dt, g, tuning)
 
     events: dict[int, dict[str, np.ndarray]] = {}
-    for name, (idx, values) in batch.aiding.items():
+    for name, (idx, values) in aiding.items():
         for k, value in zip(idx.tolist(), values, strict=True):
             events.setdefault(k, {})[name] = value
 
@@ -199,6 +209,10 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
         propagate(dtheta[k], dvel[k])
         j = k + 1
         observations = events.get(j)
+        if monitor is not None:
+            if observations is not None:
+                observations = monitor.screen(j * dt, observations) or None
+            monitor.check(j * dt)
         if observations is not None:
             correct(j * dt, observations)
         if j % log_every == 0:
@@ -207,4 +221,7 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
     sensors = {name: {"accepted": s.accepted, "rejected": s.rejected, "t": np.array(s.t),
                       "nis": np.array(s.nis), "ok": np.array(s.ok, dtype=bool)}
                for name, s in ekf.sensors.items()}
-    return NavRun(log_k * dt, error, sigma, nees, sensors, tuple(ekf.divergence), ekf.repairs)
+    screened = {} if monitor is None else {"non_finite": dict(monitor.non_finite),
+                                           "events": tuple(monitor.events)}
+    return NavRun(log_k * dt, error, sigma, nees, sensors, tuple(ekf.divergence), ekf.repairs,
+                  screened)

@@ -5,10 +5,13 @@ A scenario describes the faults in ``[[sensor_fault]]`` tables::
     [[sensor_fault]]
     sensor = "dvl"        # "depth" | "compass" | "dvl" | "gps"
     kind = "dropout"      # "dropout": no output; "frozen": repeats its last reading;
-                          # "nan": NaN readings; "step": adds `value` to every reading
+                          # "nan": NaN readings; "step": adds `value` to every reading;
+                          # "outliers": a reading jumps by `value` (random sign or
+                          # direction) with `probability`
     at = 20.0             # start [s]
     duration = 30.0       # [s], optional (default: to the end of the run)
-    value = 30.0          # step only: m (depth, gps), deg (compass), m/s (dvl, every axis)
+    value = 30.0          # step, outliers: m (depth, gps), deg (compass), m/s (dvl)
+    probability = 0.1     # outliers only
 
 :class:`SensorFaultInjector` applies them to the measurements of a :class:`SensorRig`
 (:mod:`estimation.sensors`); :class:`SensorMonitor` is what the navigation computer does
@@ -41,7 +44,8 @@ import numpy as np
 from estimation.sensors import AIDING_SENSORS, SensorSpecs
 from models.validation import Fields, InputError
 
-FAULT_KINDS = ("dropout", "frozen", "nan", "step")
+FAULT_KINDS = ("dropout", "frozen", "nan", "step", "outliers")
+SIZED = ("step", "outliers")
 FROZEN_SAMPLES = 25
 STALE_PERIODS = 5
 STALE_MIN_S = 1.0
@@ -66,7 +70,10 @@ class SensorFault:
     at, duration : float
         Start and length [s] (``inf``: to the end).
     offset : float
-        ``step`` only: added to every component, SI (m, rad or m/s).
+        ``step``: added to every component; ``outliers``: the size of a jump; SI (m, rad
+        or m/s).
+    probability : float
+        ``outliers``: probability that a reading jumps.
     """
 
     sensor: str
@@ -74,6 +81,7 @@ class SensorFault:
     at: float
     duration: float = math.inf
     offset: float = 0.0
+    probability: float = 0.0
 
     @property
     def end(self) -> float:
@@ -97,7 +105,7 @@ def sensor_faults(entries: Sequence[Any], duration_s: float, where: str = "senso
     out = []
     for i, entry in enumerate(entries):
         here = f"{where}[{i}]"
-        check.table(entry, here, ("sensor", "kind", "at", "duration", "value"),
+        check.table(entry, here, ("sensor", "kind", "at", "duration", "value", "probability"),
                     required=("sensor", "kind", "at"))
         sensor = check.choice(entry["sensor"], AIDING_SENSORS, f"{here}.sensor")
         kind = check.choice(entry["kind"], FAULT_KINDS, f"{here}.kind")
@@ -107,17 +115,27 @@ def sensor_faults(entries: Sequence[Any], duration_s: float, where: str = "senso
                              f"({duration_s} s)")
         length = check.number(entry.get("duration", math.inf), f"{here}.duration",
                               positive=True, finite=False, unit="s")
-        if kind == "step":
+        if kind in SIZED:
             if "value" not in entry:
-                raise check.fail(f"{here}.value", "missing (a step needs its size)")
+                raise check.fail(f"{here}.value", f"missing (a {kind!r} fault needs its "
+                                 "size)")
             value = check.number(entry["value"], f"{here}.value")
             offset = math.radians(value) if sensor == "compass" else value
         elif "value" in entry:
-            raise check.fail(f"{here}.value", f"only a 'step' fault has a value, not "
-                             f"{kind!r}")
+            raise check.fail(f"{here}.value", f"only a 'step' or 'outliers' fault has a "
+                             f"value, not {kind!r}")
         else:
             offset = 0.0
-        out.append(SensorFault(sensor, kind, at, length, offset))
+        probability = 0.0
+        if kind == "outliers":
+            probability = check.number(entry.get("probability", 0.1), f"{here}.probability",
+                                       positive=True)
+            if probability > 1.0:
+                raise check.fail(f"{here}.probability", f"must be <= 1, got {probability}")
+        elif "probability" in entry:
+            raise check.fail(f"{here}.probability", f"only an 'outliers' fault has a "
+                             f"probability, not {kind!r}")
+        out.append(SensorFault(sensor, kind, at, length, offset, probability))
     return tuple(out)
 
 
@@ -129,11 +147,14 @@ class SensorFaultInjector:
     faults : sequence of SensorFault
     dt : float
         IMU interval [s]: a measurement at sample index k is taken at k dt.
+    seed : int
+        Of the outliers' random stream.
     """
 
-    def __init__(self, faults: Sequence[SensorFault], dt: float) -> None:
+    def __init__(self, faults: Sequence[SensorFault], dt: float, seed: int = 0) -> None:
         self.faults = tuple(faults)
         self.dt = dt
+        self._rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EF]))
         self._held: dict[int, np.ndarray] = {}   # fault number -> reading a frozen one repeats
 
     def apply(self, aiding: Mapping[str, tuple[np.ndarray, np.ndarray]]
@@ -157,6 +178,14 @@ class SensorFaultInjector:
                 idx, values = idx[~active], values[~active]
             elif fault.kind == "nan":
                 values[active] = np.nan
+            elif fault.kind == "outliers":
+                rows = np.nonzero(active)[0]
+                jump = rows[self._rng.random(len(rows)) < fault.probability]
+                direction = self._rng.standard_normal((len(jump), values.shape[1]))
+                direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+                values[jump] += fault.offset * direction
+                if fault.sensor == "compass":
+                    values[jump] = np.arctan2(np.sin(values[jump]), np.cos(values[jump]))
             elif fault.kind == "step":
                 values[active] += fault.offset
                 if fault.sensor == "compass":

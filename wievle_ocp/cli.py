@@ -13,6 +13,7 @@
                                              Monte Carlo
     wievle bench ekf [--runs N]              EKF predict/update time, Monte Carlo runs/min
     wievle bench mpc [--json FILE]           per-step MPC / LQR time and iterations
+    wievle bench reliability [--runs N] [--jobs N] [--json FILE]   reliability campaigns
     wievle all [--quick] [--out DIR]         the main job: every study, then results/index.md
 
 Bad input exits with status 2 and one line naming the file and the field
@@ -135,6 +136,10 @@ def _percentiles(samples: Sequence[float]) -> str:
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.runs < 1:
         raise InputError(f"--runs: must be >= 1, got {args.runs}")
+    if args.what == "reliability":
+        from studies.reliability import command
+
+        return command(args)
     if args.what == "ekf":
         return _cmd_bench_ekf(args)
     if args.what == "mpc":
@@ -428,8 +433,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sim)
 
     p = sub.add_parser("bench", help="benchmarks that print timings")
-    p.add_argument("what", choices=["sim", "ekf", "mpc"], help="what to benchmark")
-    p.add_argument("--runs", type=int, default=5, help="repetitions (default 5)")
+    p.add_argument("what", choices=["sim", "ekf", "mpc", "reliability"],
+                   help="what to benchmark (reliability: studies/reliability.py)")
+    p.add_argument("--runs", type=int, default=5, help="repetitions (default 5; "
+                   "reliability: random scenarios, e.g. 1000)")
+    p.add_argument("--jobs", type=_positive_int, help="reliability: local worker processes "
+                   "(default: all cores)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.add_argument("--osqp-eps", type=float, help="mpc: OSQP tolerance instead of the "
                    "preset's (controllers/mpc/<preset>.toml)")
@@ -471,6 +480,10 @@ def build_parser() -> argparse.ArgumentParser:
     from identification.command import add_parser as add_identify_parser
 
     add_identify_parser(sub)
+
+    from wievle_ocp.export import add_parser as add_export_parser
+
+    add_export_parser(sub)
     from tuning.command import add_parser as add_tune_parser
 
     add_tune_parser(sub)
