@@ -32,6 +32,7 @@ from estimation.geometry import euler_to_rot, rot_exp, tilt_heading_exp, tilt_he
 from estimation.navigation import Navigator, run_navigation
 from estimation.sensors import SensorRig, SensorSpecs, true_increments
 from studies.ekf import (
+    LOG_EVERY,
     SCENARIOS,
     StudyConfig,
     monte_carlo,
@@ -221,12 +222,38 @@ def test_tilt_heading_map_inverse_and_first_order():
         assert np.abs(tilt_heading_exp(small) - rot_exp(small)).max() < 1e-9
 
 
-def test_imu_only_mems_passes_10_m_within_120_s(station_short):
+def test_imu_only_mems_drifts_past_10_m_within_120_s_but_no_faster_than_its_spec(
+        station_short):
+    """Free-inertial drift, checked both ways against the error growth the specs allow
+    (every term at k sigma and aligned; velocity s_v, accelerometer bias s_ba, tilt s_tilt,
+    gyro bias s_bg, to third order in t):
+
+    - horizontal, after the last GPS fix: past 10 m within 120 s (the study's claim), and
+      not before t_lo, when 3 [s_v t + (s_ba + g s_tilt) t^2 / 2 + g s_bg t^3 / 6] = 10 m;
+    - vertical (never aided without a depth sensor), from the start: within
+      4 [s_z + s_v t + s_ba t^2 / 2]. A gravity of the wrong sign is 200x over it.
+    """
+    tr = station_short
+    specs = SensorSpecs.preset("mems", "imu")
+    imu, tuning = specs.imu, DEFAULT_TUNING
+    horizontal = np.polynomial.Polynomial([
+        0.0, 3.0 * tuning.velocity_sigma_m_s,
+        1.5 * (imu.accel_turn_on_bias + tr.g * tuning.tilt_sigma_rad),
+        0.5 * tr.g * imu.gyro_turn_on_bias])
+    t_lo = min(r.real for r in (horizontal - 10.0).roots()
+               if abs(r.imag) < 1e-9 and r.real > 0)
+    assert 3.0 < t_lo < 20.0
     for seed in range(5):
-        r = run_one(station_short, StudyConfig("imu", "mems"), seed)
-        over = np.nonzero(r["h_err"] > 10.0)[0]
+        run = run_navigation(tr.states, tr.dt, specs, seed, tr.g, log_every=LOG_EVERY)
+        vertical = 4.0 * (tuning.position_z_sigma_m + tuning.velocity_sigma_m_s * run.t
+                          + 0.5 * imu.accel_turn_on_bias * run.t**2)
+        assert np.all(np.abs(run.error[:, 2]) <= vertical)
+        gps = run.sensors["gps"]
+        last_gps = float(gps["t"][gps["ok"]][-1])
+        after = run.t >= last_gps
+        over = np.nonzero(np.hypot(run.error[after, 0], run.error[after, 1]) > 10.0)[0]
         assert over.size, "never passed 10 m"
-        assert r["t"][over[0]] - r["last_gps_s"] < 120.0
+        assert t_lo < run.t[after][over[0]] - last_gps < 120.0
 
 
 def test_dvl_aided_mems_survey_error_below_2_percent_of_distance():
