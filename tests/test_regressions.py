@@ -59,3 +59,53 @@ def test_every_planned_thrust_is_inside_the_bounds_before_the_final_clip(control
     assert len(plans) > 20
     assert planned.min() >= lo - 1e-6 and planned.max() <= hi + 1e-6
     assert planned.max() >= hi - 0.2       # the bound is active: the test can see it go
+
+
+# --------------------------------------------------------------------------- RK4 sub-steps
+
+def _rk4_gain(z: np.ndarray) -> np.ndarray:
+    """|R(z)| of classical RK4, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 (Butcher 2016)."""
+    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+@pytest.mark.parametrize("preset", ["thesis", "physical"])
+def test_rk4_substeps_are_stable_everywhere_in_the_velocity_box(preset):
+    """The prediction's sub-step h = dt / M against the model itself: the eigenvalues of
+    d(nu_dot)/d(nu) of the 4-DOF model (central differences), at every corner of the
+    velocity box (all axes at their bounds at once: with isotropic drag the translational
+    rate is largest there), times h, inside RK4's stability region |R(h lambda)| <= 1.
+    Replaces a check pinned to the sub-step count of one preset (``M == 19``)."""
+    import casadi as ca
+
+    from controllers.mpc_config import load_mpc_config
+    from controllers.prediction import rk4_substeps, velocity_bounds
+    from models.dynamics import state_derivative
+    from models.params import load_params
+
+    params = load_params(preset)
+    dt = load_mpc_config(preset).dt_s
+    nu_max = velocity_bounds(params)
+    h = dt / rk4_substeps(params, dt, nu_max)
+    x = ca.SX.sym("x", 8)
+    f = ca.Function("f", [x], [state_derivative(params, x, ca.DM.zeros(4), ca.DM.zeros(3), 4)])
+    worst = 0.0
+    for signs in np.array(np.meshgrid(*[[-1.0, 1.0]] * 4)).reshape(4, -1).T:
+        x0 = np.r_[0.0, 0.0, 5.0, 0.0, signs * nu_max]
+        J = np.column_stack([
+            (np.asarray(f(x0 + d)).ravel() - np.asarray(f(x0 - d)).ravel())[4:8] / 2e-6
+            for d in 1e-6 * np.eye(8)[4:8]])
+        worst = max(worst, float(_rk4_gain(h * np.linalg.eigvals(J)).max()))
+    assert worst <= 1.0
+
+
+# --------------------------------------------------------------------------- offset-free
+
+def test_nmpc_rt_is_offset_free_against_a_current():
+    """``mpc-current`` (0.2 m/s, unknown to the controller) flown for 80 s: an offset-free
+    controller's steady state is exact, so the error goes to zero, below 1 mm as for the
+    other offset-free MPCs (without the observer the offset is centimetres). Replaces a
+    bound set just above one run's 60 s figure ("measured 6.9 mm")."""
+    result = simulate(_short("mpc-current", 80.0), "nmpc-rt")
+    error = np.linalg.norm(result.x[-1, 0:3] - result.reference[-1, 0:3])
+    yaw = abs(np.degrees(np.angle(np.exp(1j * (result.x[-1, 5] - result.reference[-1, 3])))))
+    assert error < 1e-3 and yaw < 0.1
