@@ -79,6 +79,9 @@ def run_case(case: tuple[str, str, str]) -> dict[str, Any]:
                 "error": f"{type(exc).__name__}: {exc}"}
     metrics = compute_metrics(result)
     metrics["xy"] = result.x[:, 0:2].tolist() if scenario_name == "mpc-corridor" else None
+    # the logs are sampled at the controller's calls: its rate, as flown
+    metrics["controller_hz"] = round(float(1.0 / (result.t[1] - result.t[0])), 6)
+    metrics["max_pitch_deg"] = float(np.degrees(np.abs(result.x[:, 4]).max()))
     return metrics
 
 
@@ -275,8 +278,7 @@ def _markdown(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
     lines = [f"# PID vs MPC on the WIEVLE ({preset} preset)", "",
              f"Written by `wievle study control{flags}`: every "
              "controller through the same harness, output layer and metrics "
-             "(definitions in `wievle_ocp/metrics.py`). Controller time is wall time per call "
-             "on this machine (medians; MPCs are called at 10 Hz, the others at 100 Hz).", ""]
+             "(definitions in `wievle_ocp/metrics.py`). " + rates_sentence(rows), ""]
     if data["verdict"]:
         lines += _verdict_lines(data)
     lines += ["## Nominal cases", ""]
@@ -292,37 +294,10 @@ def _markdown(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
                          + " |")
         lines.append("")
     lines += ["### Reading the tables", ""]
-    if "pid-thesis" in controllers:
-        lines.append("- `pid-thesis` is the cascade as the thesis built it; its failures "
-                     "(depth lost when saturated, windup, the long way round in yaw) are "
-                     "measured in `docs/pid.md`.")
+    lines += thesis_cascade_lines(controllers)
     for scenario in ("mpc-corridor", "mpc-wall-start"):
-        done = [r for r in rows if r["scenario"] == scenario and "error" not in r]
-        if done:
-            hit = [f"{r['controller']} ({r['max_wall_violation_m']:.2f} m deep, "
-                   f"{r['time_in_wall_s']:.1f} s)" for r in done
-                   if r["max_wall_violation_m"] > 0.02]
-            clear = [r["controller"] for r in done if r["max_wall_violation_m"] <= 0.02]
-            lines.append(f"- `{scenario}`: kept the hull out of the walls (< 0.02 m): "
-                         f"{', '.join(clear) or 'none'}; in a wall: {', '.join(hit) or 'none'}"
-                         " (only the MPCs are given the walls"
-                         + ("; `mpc-wall-start` begins 0.1 m inside one, so what counts there "
-                            "is the time to get out)." if scenario == "mpc-wall-start" else ")."))
-    far = [r for r in rows if r["scenario"] == "translate-30m" and "error" not in r]
-    if far:
-        depths = ", ".join(f"{r['controller']} {r['max_depth_deviation_m']:.2f} m" for r in far)
-        six = [r for r in far if r["controller"] == "nmpc-6dof-rt"]
-        four = [r["max_depth_deviation_m"] for r in far
-                if r["controller"] in ("nmpc-rt", "nmpc", "mpc-linear")]
-        remark = "."
-        if six and four and min(four) > 2.0 * six[0]["max_depth_deviation_m"]:
-            remark = (f" (the 4-DOF MPCs lose {min(four):.2f}-{max(four):.2f} m where the "
-                      f"6-DOF prediction of `nmpc-6dof-rt` loses "
-                      f"{six[0]['max_depth_deviation_m']:.2f} m: the vehicle pitches at full "
-                      "surge, which turns the heave thrust, and only the 6-DOF model "
-                      "predicts it).")
-        lines.append("- `translate-30m` (a far target, thrusters saturated): largest depth "
-                     "deviation " + depths + remark)
+        lines += wall_lines(scenario, rows)
+    lines += translate_lines(rows)
     current = [r for r in rows if r["scenario"] == "mpc-current" and "error" not in r]
     if current:
         speed = float(np.linalg.norm(load_scenario("mpc-current").current))
@@ -338,6 +313,76 @@ def _markdown(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
     if data["monte_carlo"]:
         lines += _monte_carlo_lines(data, timing)
     return "\n".join(lines)
+
+
+WALL_CLEAR_M = 0.02        # a hull at most this far into a wall counts as kept out
+PITCH_REMARK_DEG = 5.0     # pitch at full surge that turns the heave thrust noticeably
+DEPTH_LOSS_RATIO = 2.0     # 4-DOF depth loss this many times the 6-DOF's: worth a remark
+DOF6_CONTROLLERS = ("nmpc-6dof-rt",)                   # predict with the 6-DOF model
+DOF4_MPCS = ("mpc-linear", "nmpc-rt", "nmpc")          # predict level (4-DOF)
+
+
+def thesis_cascade_lines(controllers: Sequence[str]) -> list[str]:
+    """What ``pid-thesis`` is, only when the study flew it (``--quick`` does not)."""
+    if "pid-thesis" not in controllers:
+        return []
+    return ["- `pid-thesis` is the cascade as the thesis built it; its failures (depth lost "
+            "when saturated, windup, the long way round in yaw) are measured in `docs/pid.md`."]
+
+
+def rates_sentence(rows: list[dict[str, Any]]) -> str:
+    """How often each controller was called, as measured in the cases (``controller_hz``)."""
+    by_rate: dict[float, list[str]] = {}
+    for r in rows:
+        if "error" not in r and r["controller"] not in by_rate.get(r["controller_hz"], []):
+            by_rate.setdefault(r["controller_hz"], []).append(r["controller"])
+    rates = "; ".join(f"{', '.join(names)} at {hz:g} Hz"
+                      for hz, names in sorted(by_rate.items()))
+    return ("Controller time is wall time per call on this machine (medians"
+            + (f"; called {rates}" if rates else "") + ").")
+
+
+def wall_lines(scenario: str, rows: list[dict[str, Any]]) -> list[str]:
+    """Which controllers kept the hull out of the walls of ``scenario`` (none if not run)."""
+    done = [r for r in rows if r["scenario"] == scenario and "error" not in r]
+    if not done:
+        return []
+    hit = [f"{r['controller']} ({r['max_wall_violation_m']:.2f} m deep, "
+           f"{r['time_in_wall_s']:.1f} s)" for r in done
+           if r["max_wall_violation_m"] > WALL_CLEAR_M]
+    clear = [r["controller"] for r in done if r["max_wall_violation_m"] <= WALL_CLEAR_M]
+    return [f"- `{scenario}`: kept the hull out of the walls (< {WALL_CLEAR_M:g} m): "
+            f"{', '.join(clear) or 'none'}; in a wall: {', '.join(hit) or 'none'}"
+            " (only the MPCs are given the walls"
+            + ("; `mpc-wall-start` begins 0.1 m inside one, so what counts there "
+               "is the time to get out)." if scenario == "mpc-wall-start" else ").")]
+
+
+def translate_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """``translate-30m``: the depth each controller lost, and why the 4-DOF MPCs lose more
+    when the numbers say so: they lose over ``DEPTH_LOSS_RATIO`` x what the 6-DOF
+    prediction loses while the vehicle pitches past ``PITCH_REMARK_DEG``."""
+    far = [r for r in rows if r["scenario"] == "translate-30m" and "error" not in r]
+    if not far:
+        return []
+    depths = ", ".join(f"{r['controller']} {r['max_depth_deviation_m']:.2f} m" for r in far)
+    six = [r for r in far if r["controller"] in DOF6_CONTROLLERS]
+    four = [r for r in far if r["controller"] in DOF4_MPCS]
+    remark = "."
+    if six and four:
+        lost4 = [r["max_depth_deviation_m"] for r in four]
+        lost6 = six[0]["max_depth_deviation_m"]
+        pitch = max(r["max_pitch_deg"] for r in four)
+        if min(lost4) > DEPTH_LOSS_RATIO * lost6:
+            remark = (f" (the 4-DOF MPCs lose {min(lost4):.2f}-{max(lost4):.2f} m where the "
+                      f"6-DOF prediction of `{six[0]['controller']}` loses {lost6:.2f} m"
+                      + (f": the vehicle pitches up to {pitch:.0f} deg at full surge, which "
+                         "turns the heave thrust, and only the 6-DOF model predicts it)."
+                         if pitch > PITCH_REMARK_DEG else
+                         f", with at most {pitch:.1f} deg of pitch).")
+                      )
+    return ["- `translate-30m` (a far target, thrusters saturated): largest depth deviation "
+            + depths + remark]
 
 
 def _pct(v: float) -> str:

@@ -164,3 +164,53 @@ def test_bad_compute_profile_names_the_file_and_field(tmp_path):
     path.write_text("{not json")
     assert main(["study", "control", "--quick", "--compute-profile", str(path),
                  "--out", str(tmp_path / "x")]) == 2
+
+
+# --------------------------------------------------------------------------- report text
+
+def _row(scenario, controller, **metrics):
+    return {"scenario": scenario, "controller": controller, **metrics}
+
+
+def test_rates_sentence_reports_the_rates_the_cases_ran_at():
+    rows = [_row("pose-fig35", "pid", controller_hz=100.0),
+            _row("pose-fig35", "mpc-linear", controller_hz=10.0),
+            _row("mpc-corridor", "mpc-linear", controller_hz=10.0),
+            _row("pose-fig35", "nmpc", error="boom")]
+    text = control.rates_sentence(rows)
+    assert "called mpc-linear at 10 Hz; pid at 100 Hz" in text and "nmpc" not in text
+    rows[0]["controller_hz"] = 50.0
+    assert "pid at 50 Hz" in control.rates_sentence(rows)
+
+
+def test_pid_thesis_is_described_only_when_it_was_flown():
+    assert control.thesis_cascade_lines(control.CONTROLLERS)
+    assert control.thesis_cascade_lines(control.QUICK_CONTROLLERS) == []
+
+
+def test_wall_lines_split_the_controllers_at_the_stated_threshold():
+    limit = control.WALL_CLEAR_M
+    rows = [_row("mpc-corridor", "pid", max_wall_violation_m=2 * limit, time_in_wall_s=1.5),
+            _row("mpc-corridor", "mpc-linear", max_wall_violation_m=0.5 * limit,
+                 time_in_wall_s=0.0)]
+    (line,) = control.wall_lines("mpc-corridor", rows)
+    assert f"(< {limit:g} m): mpc-linear; in a wall: pid (" in line
+    rows[0]["max_wall_violation_m"] = 0.0
+    assert "in a wall: none" in control.wall_lines("mpc-corridor", rows)[0]
+    assert control.wall_lines("mpc-wall-start", rows) == []
+
+
+def test_translate_remark_follows_the_measured_depth_loss_and_pitch():
+    def rows(lost4, lost6, pitch):
+        return [_row("translate-30m", c, max_depth_deviation_m=lost4, max_pitch_deg=pitch)
+                for c in ("mpc-linear", "nmpc-rt")] + [
+            _row("translate-30m", "nmpc-6dof-rt", max_depth_deviation_m=lost6,
+                 max_pitch_deg=1.0)]
+
+    (pitched,) = control.translate_lines(rows(0.8, 0.2, 12.0))
+    assert "lose 0.80-0.80 m where" in pitched and "pitches up to 12 deg" in pitched
+    (level,) = control.translate_lines(rows(0.8, 0.2, 2.0))
+    assert "with at most 2.0 deg of pitch" in level and "pitches up to" not in level
+    (close,) = control.translate_lines(rows(0.3, 0.2, 12.0))
+    assert close.endswith("nmpc-6dof-rt 0.20 m.")
+    assert control.translate_lines([]) == []
