@@ -860,13 +860,3 @@ class InsEkf:
             self.divergence.append(DivergenceEvent(t, "non-finite", "update", 10.0))
             return
         self._inject(dx.tolist())
-
-    # ----------------------------------------------------------------- consistency
-    def nees(self, truth: NavState) -> float:
-        """Normalised estimation error squared e^T P^-1 e of the full error state."""
-        e = truth.minus(self.nav)
-        return float(e @ np.linalg.solve(self.P, e))
-
-    def rejections(self) -> dict[str, int]:
-        """Rejected measurements per sensor."""
-        return {name: log.rejected for name, log in self.sensors.items()}

@@ -78,11 +78,6 @@ class Environment:
     walls: tuple[Wall, ...] = ()
     boxes: tuple[Box, ...] = ()
 
-    @property
-    def has_obstacles(self) -> bool:
-        """True when there is any wall or block."""
-        return bool(self.walls or self.boxes)
-
     def obstacle_at(self, xy: np.ndarray, hull_radius_m: float,
                     where: str = "constraints") -> str | None:
         """The first wall or block the hull at ``xy`` (2,) [m] touches or enters, as its
