@@ -271,8 +271,8 @@ def test_dvl_aided_mems_survey_error_below_2_percent_of_distance():
 
 # --------------------------------------------------------------------------- gating
 
-@pytest.fixture
-def converged_at_surface():
+@pytest.fixture(scope="module")
+def converged_once():
     """DVL suite, 20 s at rest at the surface with GPS: a converged filter."""
     x = np.zeros((2001, 12))
     x[:, 2] = 0.1
@@ -280,6 +280,12 @@ def converged_at_surface():
     for k in range(2000):
         nav.step(x[k], x[k + 1])
     return nav
+
+
+@pytest.fixture
+def converged_at_surface(converged_once):
+    """A copy of the converged filter for a test to change."""
+    return copy.deepcopy(converged_once)
 
 
 @pytest.mark.parametrize("sensor, outlier", [("gps", [50.0, 0.0]), ("dvl", [5.0, 0.0, 0.0])])
@@ -309,25 +315,15 @@ def _h_oracle(name, nav):
     return nav.p[0:2]
 
 
-@pytest.fixture(scope="module")
-def converged_once():
-    x = np.zeros((2001, 12))
-    x[:, 2] = 0.1
-    nav = Navigator(SensorSpecs.preset("mems", "imu+depth+compass+dvl"), 0.01, 2, 9.81, x[0])
-    for k in range(2000):
-        nav.step(x[k], x[k + 1])
-    return nav
-
-
 @pytest.mark.parametrize("sensor", ["depth", "compass", "dvl", "gps"])
 @pytest.mark.parametrize("ratio", [0.5, 2.0])
 def test_the_gate_accepts_below_and_rejects_above_the_chi_square_quantile(
-        converged_once, sensor, ratio):
+        converged_at_surface, sensor, ratio):
     """The NIS that correct() logs and gates on against one computed here: H by central
     differences of the measurement written out, S = H P H^T + R from the spec's noise,
     the gate SciPy's 99 % chi-square quantile. A measurement at half the gate's NIS passes,
     one at twice it is rejected; innovation() reports the same NIS."""
-    ekf = copy.deepcopy(converged_once.ekf)
+    ekf = converged_at_surface.ekf
     specs = SensorSpecs.preset("mems", "imu+depth+compass+dvl")
     noise = {"depth": [specs.depth.variance], "compass": [specs.compass.noise_rad ** 2],
              "dvl": [specs.dvl.noise_m_s ** 2] * 3, "gps": [specs.gps.noise_m ** 2] * 2}
