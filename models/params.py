@@ -125,11 +125,12 @@ class HydrostaticParams:
 class DragParams:
     """Drag of the sphere (thesis eqs. 15-16).
 
-    Force along each body axis: F = -0.5 rho CdF A |u| u (``quadratic``) or
-    -0.5 rho CdF A u (``linear``, thesis eq. 15 as printed). Moment about each axis:
-    M = -0.5 rho CdM (r w)^2 A_s r (thesis eq. 16), always quadratic, plus optional linear
-    damping. The per-axis (diagonal) form is Fossen's for a body with three planes of
-    symmetry (Fossen 2021 §6.4).
+    Isotropic, as for a sphere: the force opposes the relative velocity vector v,
+    F = -0.5 rho CdF A |v| v (``quadratic``) or -0.5 rho CdF A v (``linear``, thesis eq. 15
+    as printed); the moment opposes the angular velocity w, M = -0.5 rho CdM r^3 A_s |w| w
+    (thesis eq. 16), always quadratic; plus optional linear damping per axis. Not Fossen's
+    per-axis diagonal D_n (2021 §6.4), which would push a tilted sphere sideways as it
+    rises (:func:`models.dynamics.damping_force`).
 
     Attributes
     ----------
