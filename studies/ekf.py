@@ -298,7 +298,11 @@ def monte_carlo(truths: dict[str, Truth], runs: int, processes: int | None = Non
 
 # --------------------------------------------------------------------------- metrics
 
-def nees_band(runs: int, dof: int = N_ERROR, probability: float = 0.99) -> tuple[float, float]:
+NEES_BAND_PROBABILITY = 0.99   # two-sided probability of the NEES band in the report
+
+
+def nees_band(runs: int, dof: int = N_ERROR, probability: float = NEES_BAND_PROBABILITY
+              ) -> tuple[float, float]:
     """Two-sided band of the NEES averaged over ``runs`` runs (Bar-Shalom 2001 §5.4.2)."""
     tail = 0.5 * (1.0 - probability)
     return (chi2_quantile(tail, dof * runs) / runs,
@@ -414,7 +418,8 @@ def plot_nees(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) ->
         ax.set_ylabel(f"mean NEES ({N_ERROR} dof)")
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
-    fig.suptitle(f"{truth.name}: NEES averaged over {len(res)} runs, 99 % band dashed")
+    fig.suptitle(f"{truth.name}: NEES averaged over {len(res)} runs, "
+                 f"{100 * NEES_BAND_PROBABILITY:g} % band dashed")
     fig.tight_layout()
     return _save(fig, out / f"nees_{truth.name}.png")
 
@@ -592,7 +597,8 @@ def consistency_sentence(report: dict[str, Any]) -> str:
     means = [_metric(report, c, s, "nees_mean") for c in dvl for s in SCENARIOS]
     consistent = min(fraction(c, s) for c in dvl for s in SCENARIOS) >= IN_BAND_FRACTION
     free = [fraction(c, s) for c in CONFIGS if "dvl" not in c.suite for s in SCENARIOS]
-    text = (f"Consistency with the DVL: the run-averaged NEES is inside its 99 % band for "
+    text = (f"Consistency with the DVL: the run-averaged NEES is inside its "
+            f"{100 * NEES_BAND_PROBABILITY:g} % band for "
             f"{bands(MEMS_DVL)} of the time with `mems` and {bands(TACTICAL_DVL)} with the "
             f"tactical IMU (mean {min(means):.1f}-{max(means):.1f} against {N_ERROR} degrees "
             "of freedom): " + ("consistent" if consistent else "not consistent")

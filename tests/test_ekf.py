@@ -428,8 +428,9 @@ def test_the_offset_free_mpcs_hold_station_on_the_ekf_estimate(controller):
 
     What the controller can achieve is the estimate at the reference: within 5 cm after
     the 30 s the observer needs (5 tau, plus the approach); the truth is then off by the
-    navigation error, which the EKF's own position error bounds. Thrust within its bounds,
-    no solver fallbacks, and a thrust rate well below the 91 N range per second.
+    navigation error, which the EKF's own position error bounds. No command replaced by the
+    safe command, no solver fallbacks, and a thrust rate well below the 91 N range per
+    second.
     """
     raw = {"name": "sk-mpc-ekf", "preset": "physical", "duration": 90.0,
            "controller": controller, "initial": {"pose": [0.0, 0.0, 2.0, 0.0]},
@@ -444,7 +445,9 @@ def test_the_offset_free_mpcs_hold_station_on_the_ekf_estimate(controller):
     truth_off = np.linalg.norm(run.x[late, 0:3] - run.reference[late, 0:3], axis=1)
     assert estimate_off.max() < 0.05
     assert np.all(truth_off <= nav_error + 0.05)
-    assert np.all((run.thrust_cmd >= run.t_min - 1e-6) & (run.thrust_cmd <= run.t_max + 1e-6))
+    # (the MPCs' own bounds are checked on their plans, tests/test_regressions.py; their
+    # commands are clipped, so a bound on the command could not fail)
+    assert run.invalid_commands == 0
     assert not np.any(np.char.startswith(run.controller_status.astype(str), "fallback"))
     assert np.sqrt(np.mean(thrust_rate(run) ** 2)) < 10.0
 
