@@ -23,13 +23,25 @@ import numpy as np
 Rows = tuple[tuple[Any, Any, Any], tuple[Any, Any, Any], tuple[Any, Any, Any]]
 
 
+_CASADI = (ca.SX, ca.MX, ca.DM)
+_MATH = (math.cos, math.sin)
+_NUMPY = (np.cos, np.sin)
+_SYMBOLIC = (ca.cos, ca.sin)
+
+
 def _trig(*angles: Any) -> tuple[Callable[[Any], Any], Callable[[Any], Any]]:
-    """(cos, sin) fitting the angles: CasADi's for symbols, NumPy's for arrays, else math's."""
-    if any(isinstance(a, ca.SX | ca.MX | ca.DM) for a in angles):
-        return ca.cos, ca.sin
+    """(cos, sin) fitting the angles: CasADi's for symbols, NumPy's for arrays, else math's
+    (checked in that order of cost: the PID cascade calls this with floats every step)."""
+    for a in angles:
+        if type(a) is not float:
+            break
+    else:
+        return _MATH
+    if any(isinstance(a, _CASADI) for a in angles):
+        return _SYMBOLIC
     if any(isinstance(a, np.ndarray) for a in angles):
-        return np.cos, np.sin
-    return math.cos, math.sin
+        return _NUMPY
+    return _MATH
 
 
 def wrap_angle(a: Any) -> Any:
