@@ -28,6 +28,7 @@ import json
 import math
 import re
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -110,17 +111,18 @@ def random_scenario(rng: np.random.Generator, controller: str,
     return raw
 
 
-def thrust_violations(result: Any, raw: dict[str, Any]) -> tuple[int, int]:
+def thrust_violations(result: Any, raw: dict[str, Any], told_faults: bool) -> tuple[int, int]:
     """Controller steps of a run and those that broke a thrust bound.
 
     A step breaks a bound when its command leaves [T_REV, T_FWD] x the health the
-    controller was told (known faults from their time on), or the thrust the thrusters gave
-    leaves [T_REV, T_FWD] (to 1e-9 N).
+    controller was told (known faults from their time on, when ``told_faults``: the
+    controller is ``HealthAware``), or the thrust the thrusters gave leaves [T_REV, T_FWD]
+    (to 1e-9 N).
     """
     t = load_params(raw["preset"]).thrusters
     steps = len(result.t) - 1
     told = np.ones((steps, 4))
-    for fault in raw.get("fault", []):
+    for fault in raw.get("fault", []) if told_faults else []:
         if fault.get("known", True):
             told[result.t[:-1] >= fault["at"] - 1e-9, fault["thruster"] - 1] = fault["health"]
     cmd = result.thrust_cmd[:-1]
@@ -131,20 +133,31 @@ def thrust_violations(result: Any, raw: dict[str, Any]) -> tuple[int, int]:
     return steps, int(bad.sum())
 
 
-def scenario_case(case: tuple[Any, ...]) -> dict[str, Any]:
-    """Run one random scenario (seed, controller[, duration]): steps, violations, or the
-    exception."""
+def run_random(raw: dict[str, Any], source: str) -> tuple[Any, bool]:
+    """Simulate a random scenario; the result and whether its controller is told of
+    known faults (``HealthAware``)."""
+    from controllers import HealthAware, TuningFiles, make_controller
     from wievle_ocp.scenario import scenario_from_dict
     from wievle_ocp.simulate import simulate
 
+    sc = scenario_from_dict(raw, source=source)
+    ctrl = make_controller(sc.controller, sc.vehicle_params(), sc.reference_kind,
+                           1.0 / sc.controller_hz, sc.environment,
+                           TuningFiles(sc.controller_mpc, sc.controller_gains))
+    return simulate(sc, ctrl), isinstance(ctrl, HealthAware)
+
+
+def scenario_case(case: tuple[Any, ...]) -> dict[str, Any]:
+    """Run one random scenario (seed, controller[, duration]): steps, violations, or the
+    exception."""
     seed, controller = case[:2]
     raw = random_scenario(np.random.default_rng(seed), controller, *case[2:])
     try:
-        result = simulate(scenario_from_dict(raw, source=f"random-{seed}"))
+        result, told = run_random(raw, f"random-{seed}")
     except Exception as exc:  # the figure counts exceptions: any is a finding
         return {"seed": seed, "controller": controller, "exception":
                 f"{type(exc).__name__}: {exc}"[:300], "steps": 0, "violations": 0}
-    steps, violations = thrust_violations(result, raw)
+    steps, violations = thrust_violations(result, raw, told)
     return {"seed": seed, "controller": controller, "exception": None, "steps": steps,
             "violations": violations, "invalid_commands": result.invalid_commands,
             "failsafe_events": len(getattr(result, "failsafe_events", ()))}
@@ -201,7 +214,7 @@ def mutations(text: str) -> list[tuple[str, str, str]]:
                 out.append((replaced(f"{key} = inf"), field, "inf"))
         vec = re.fullmatch(r"\[([-\d.eE, ]+)\]", value)
         if vec and vec.group(1).count(",") >= 1:
-            short = ", ".join(vec.group(1).split(",")[:-1])
+            short = ", ".join(v.strip() for v in vec.group(1).split(",")[:-1])
             out.append((replaced(f"{key} = [{short}]"), field, "short vector"))
     return out
 
@@ -255,7 +268,8 @@ def malformed_cases(limit: int | None = None) -> list[tuple[str, str, str, str, 
 # --------------------------------------------------------------------------- solver failures
 
 def solver_case(case: tuple[int, str]) -> dict[str, Any]:
-    """An MPC run with failures injected at 10 % of its calls (seeded): injected, caught.
+    """An MPC run with failures injected at its second call and 10 % of the others
+    (seeded): injected, caught.
 
     Caught: the command of that call is finite, inside [T_REV, T_FWD] and the controller
     reports a fallback status.
@@ -272,7 +286,7 @@ def solver_case(case: tuple[int, str]) -> dict[str, Any]:
     params = sc.vehicle_params()
     ctrl = make_controller(name, params, "pose", 1.0 / sc.controller_hz, sc.environment)
     n = int(round(sc.duration / ctrl.dt))
-    calls = {int(k) for k in np.nonzero(rng.random(n) < 0.1)[0]}
+    calls = {1} | {int(k) for k in np.nonzero(rng.random(n) < 0.1)[0]}
     ctrl.inject_failures(calls)
     res = simulate(sc, ctrl)
     t = params.thrusters
@@ -327,13 +341,14 @@ def _describe(case: tuple[Any, ...]) -> str:
 
 def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
              malformed: int | None = None, nees_runs: int = 10, solver_runs: int = 20,
-             soak_runs: int = 0) -> dict[str, Any]:
+             soak_runs: int = 0, controllers: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the campaigns: ``runs`` short random scenarios (spread over every controller)
     and ``soak_runs`` of ``SOAK_DURATION_S`` with the 100 Hz controllers; ``malformed``
-    mutated files (None: all), ``nees_runs`` and ``solver_runs`` runs."""
+    mutated files (None: all), ``nees_runs`` and ``solver_runs`` runs; ``controllers``:
+    those of the short runs (default every registered one)."""
     from wievle_ocp.executor import CaseFailure, run_cases
 
-    names = controller_names()
+    names = list(controllers or controller_names())
     report: dict[str, Any] = {}
     tic = time.perf_counter()
 
