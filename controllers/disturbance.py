@@ -90,20 +90,12 @@ class DisturbanceObserver:
     """
 
     def __init__(self, params: VehicleParams, dt: float, time_constant_s: float) -> None:
-        if not dt > 0.0:
-            raise ValueError(f"dt: must be > 0 s, got {dt}")
-        if not time_constant_s >= 0.0:
-            raise ValueError(f"disturbance_time_s: must be >= 0 s, got {time_constant_s}")
-        self.enabled = time_constant_s > 0.0
+        self.enabled, self.gain, self.bound, self._nu_max = observer_constants(
+            params, dt, time_constant_s)
         self.dt = dt
-        self.gain = 1.0 - math.exp(-dt / time_constant_s) if self.enabled else 0.0
-        B4 = thruster_geometry(params).B4
-        self._B4_inv = np.linalg.inv(B4)
-        t = params.thrusters
-        self.bound = np.abs(B4) @ np.full(4, max(t.t_fwd_n, -t.t_rev_n))
+        self._B4_inv = np.linalg.inv(thruster_geometry(params).B4)
         if self.enabled:
-            self._nu_max = velocity_bounds(params)
-            self._step = Evaluator(observer_step(params, dt))
+            self._step = Evaluator(compiled(observer_function(params, dt)))
         self.reset()
 
     def reset(self) -> None:
@@ -143,18 +135,34 @@ class DisturbanceObserver:
         return self.estimate
 
 
+def observer_constants(params: VehicleParams, dt: float, time_constant_s: float
+                       ) -> tuple[bool, float, np.ndarray, np.ndarray]:
+    """(enabled, gain k, clip bound per axis [N, N m], velocity clip of the recorded state
+    [m/s, rad/s]) of the observer (module docstring) for a call period dt [s] and tau [s]."""
+    if not dt > 0.0:
+        raise ValueError(f"dt: must be > 0 s, got {dt}")
+    if not time_constant_s >= 0.0:
+        raise ValueError(f"disturbance_time_s: must be >= 0 s, got {time_constant_s}")
+    enabled = time_constant_s > 0.0
+    gain = 1.0 - math.exp(-dt / time_constant_s) if enabled else 0.0
+    B4 = thruster_geometry(params).B4
+    t = params.thrusters
+    bound = np.abs(B4) @ np.full(4, max(t.t_fwd_n, -t.t_rev_n))
+    return enabled, gain, bound, velocity_bounds(params)
+
+
 @lru_cache(maxsize=32)
-def observer_step(params: VehicleParams, dt: float) -> ca.Function:
-    """The observer's one-step prediction, compiled: (x (8,), T (4,), d (4,)) ->
+def observer_function(params: VehicleParams, dt: float) -> ca.Function:
+    """The observer's one-step prediction: (x (8,), T (4,), d (4,)) ->
     (x_next (8,), d nu_next / d T (4, 4)).
 
     x_next is the MPC's shooting interval (:func:`controllers.prediction.shooting_expression`,
     sub-steps for the velocity bounds); only d nu+ / d T is formed (half the cost of the
-    full Jacobians).
+    full Jacobians). Interpreted; :class:`DisturbanceObserver` compiles it, the MPCs
+    generate it into their C step (:mod:`controllers.native`).
     """
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
     x, thrust, d, x_next = shooting_expression(params, 4, dt, substeps)
     x_next = ca.Function("F", [x, thrust, d], [x_next], {"cse": True})(x, thrust, d)
-    return compiled(ca.Function("observer_step", [x, thrust, d],
-                                [x_next, ca.densify(ca.jacobian(x_next[4:8], thrust))],
-                                {"cse": True}))
+    return ca.Function("observer_step", [x, thrust, d],
+                       [x_next, ca.densify(ca.jacobian(x_next[4:8], thrust))], {"cse": True})

@@ -9,8 +9,10 @@ Diehl 2017, ch. 8.8) in the stacked variables z = [x_1..x_N, u_0..u_{N-1}, s_1..
          -rate <= u_k - u_{k-1} <= rate              (only with a rate limit)
          z_lo <= z <= z_hi                           (thrust box, slack >= 0, ...)
 
-:class:`StageQP` sets it up in OSQP once (the KKT factorisation is cached) and afterwards
-passes only vectors, plus the values of P and A when their (fixed) sparsity is kept.
+:class:`StageQP` holds its sparsity pattern and constant data; the step that fills in
+the values and solves it with OSQP is C (:mod:`controllers.native`, ``wievle_ctrl.c``),
+which passes OSQP only vectors, plus the values of P and A when they change (their
+sparsity is fixed, so the KKT pattern is too).
 
 ``mpc-linear`` predicts with the zero-order-hold discretisation of the 4-DOF hover
 linearisation (:mod:`models.linearise`). Its state is the error in the current-yaw frame
@@ -20,35 +22,27 @@ constant: a step updates only l and u. Walls are half-planes in the earth frame;
 rotated error coordinates their rows are (R^T n) . e_xy >= ..., so with walls or blocks the
 constraint values (``Ax``) are updated too (OSQP then refactors: measured in docs/mpc.md).
 
-Failure handling (shared, :class:`HorizonController`): a QP that does not solve, a solve
-over the time budget or an injected failure applies the next thrust of the previous plan
-("fallback-shifted"), and once that plan is used up the hover trim ("fallback-hover").
+Failure handling is shared by every MPC (:class:`controllers.horizon.HorizonController`).
 """
 
 from __future__ import annotations
 
 import math
-import time
-from collections import Counter
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_discrete_are
 
-from controllers.disturbance import DisturbanceObserver, body_disturbance, cancelling_thrust
+from controllers.horizon import N_THRUST, HorizonController
 from controllers.mpc_config import MPCConfig, load_mpc_config
+from controllers.native import NativeProblem, OSQPProblem, merge_data
 from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment
 from models.linearise import linearise
 from models.params import VehicleParams
-from models.thrusters import thruster_geometry
-from models.trim import trim
-
-N_THRUST = 4
-_OSQP_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+from models.trim import HOVER_DEPTH_M, trim
 
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
@@ -166,7 +160,7 @@ def n_soft(env: Environment) -> int:
 
 
 class StageQP:
-    """The sparse MPC QP of the module docstring, set up once in OSQP.
+    """The sparse MPC QP of the module docstring: its pattern and constant data.
 
     Parameters
     ----------
@@ -257,7 +251,6 @@ class StageQP:
         self._rows_a, self._cols_a = rows_a, cols_a
         self._n_rate = n_rate
         self._eps, self._max_iter = eps, max_iter
-        self._solver: osqp.OSQP | None = None
 
     def matrix_values(self, A: np.ndarray, B: np.ndarray, G: np.ndarray) -> np.ndarray:
         """Constraint values in OSQP's CSC order for A_k (N, n, n), B_k (N, n, m), G (N, ns, 3).
@@ -286,192 +279,46 @@ class StageQP:
         lo[r_box:], hi[r_box:] = z_lo, z_hi
         return lo, hi
 
-    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, Ax: np.ndarray,
-              Px: np.ndarray | None, z_warm: np.ndarray | None, y_warm: np.ndarray | None
-              ) -> tuple[np.ndarray | None, np.ndarray, int]:
-        """Solve; the first call sets OSQP up, later ones update the data in place.
+    def osqp_problem(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, Ax: np.ndarray,
+                     Px: np.ndarray) -> OSQPProblem:
+        """The QP with these values, as OSQP is set up with it (the initial data)."""
+        A = sp.csc_matrix((Ax, (self._rows_a[self._perm], self._cols_a[self._perm])),
+                          shape=self._shape)
+        P = sp.csc_matrix((Px, (self._P_rows, self._P_cols)),
+                          shape=(self.layout.nz, self.layout.nz))
+        return OSQPProblem(P, q, A, lo, hi, self._eps, self._max_iter)
 
-        Returns
-        -------
-        z : (nz,) array or None
-            None when OSQP did not solve the QP.
-        y : (n_rows,) array
-            Multipliers (for the next warm start).
-        iterations : int
-            ADMM iterations.
-        """
-        if self._solver is None:
-            A = sp.csc_matrix((Ax, (self._rows_a[self._perm], self._cols_a[self._perm])),
-                              shape=self._shape)
-            values = self._P_base if Px is None else Px
-            P = sp.csc_matrix((values, (self._P_rows, self._P_cols)),
-                              shape=(self.layout.nz, self.layout.nz))
-            self._solver = osqp.OSQP()
-            self._solver.setup(P, q, A, lo, hi, eps_abs=self._eps, eps_rel=self._eps,
-                               max_iter=self._max_iter, polishing=False, verbose=False,
-                               warm_starting=True, check_termination=10)
-            self._Ax = Ax.copy()
-            self._Px = None if Px is None else Px.copy()
-        else:
-            update: dict[str, np.ndarray] = {"q": q, "l": lo, "u": hi}
-            if not np.array_equal(Ax, self._Ax):
-                update["Ax"] = Ax
-                self._Ax = Ax.copy()
-            if Px is not None and not np.array_equal(Px, self._Px):
-                update["Px"] = Px
-                self._Px = Px.copy()
-            self._solver.update(**update)
-        if z_warm is not None and y_warm is not None:
-            self._solver.warm_start(x=z_warm, y=y_warm)
-        res = self._solver.solve(raise_error=False)
-        ok = res.info.status_val in _OSQP_OK and np.all(np.isfinite(res.x))
-        return (res.x.copy() if ok else None), res.y.copy(), int(res.info.iter)
+    def native_data(self) -> tuple[dict[str, int | float], dict[str, tuple[str, np.ndarray]]]:
+        """Sizes and pattern arrays of the QP for the C step (``wv_data.h``)."""
+        L = self.layout
+        r_soft, r_rate, r_box = self._row_split
+        P = self.P_full.tocsr()
+        P.sort_indices()
+        defines: dict[str, int | float] = {
+            "WV_N": L.N, "WV_NX": L.n, "WV_NS": L.ns, "WV_NZ": L.nz, "WV_NROWS": self.n_rows,
+            "WV_NA": self._perm.size, "WV_NP": self._P_base.size, "WV_R_SOFT": r_soft,
+            "WV_R_RATE": r_rate, "WV_R_BOX": r_box, "WV_N_RATE": self._n_rate}
+        arrays = {"wv_perm": ("int", self._perm), "wv_P_base": ("double", self._P_base),
+                  "wv_P_rows": ("int", self._P_rows), "wv_P_cols": ("int", self._P_cols),
+                  "wv_Pf_ptr": ("int", P.indptr), "wv_Pf_idx": ("int", P.indices),
+                  "wv_Pf_val": ("double", P.data)}
+        return defines, arrays
 
 
-class HorizonController:
-    """What the MPCs share: thrust bounds with health, hover trim, fallback, statistics.
-
-    Subclasses implement ``_solve(x, reference) -> (plan (N, 4) or None, iterations)``,
-    ``_commit()`` (keep the candidate's warm start) and ``_discard()``.
-
-    Attributes
-    ----------
-    name : str
-    dt : float
-        Call period = prediction step [s].
-    last_status : str
-        "ok" (converged), "rt" (one real-time iteration), "maxiter" (full solve stopped at
-        the iteration limit; its plan is used), "fallback-shifted", "fallback-hover", and
-        after :meth:`overrun` "overrun-shifted" or "overrun-hover".
-    status_counts : collections.Counter
-        Statuses since :meth:`reset`.
-    last_iterations : int
-        SQP iterations (nmpc) or ADMM iterations (mpc-linear) of the last call.
-    last_solve_ms : float
-        Wall time of the last solve [ms].
-    """
-
-    name: str
-
-    def __init__(self, params: VehicleParams, config: MPCConfig) -> None:
-        self.params = params
-        self.config = config
-        self.dt = config.dt_s
-        self.health = np.ones(N_THRUST)
-        self._hover_nominal = trim(params, 5.0).require().thrust
-        self._hover = self._hover_nominal.copy()
-        self._inject: set[int] = set()
-        self._B4 = thruster_geometry(params).B4
-        self.observer = DisturbanceObserver(params, self.dt, config.disturbance_time_s)
-
-    # ------------------------------------------------------------------ interface
-    def reset(self, x0: np.ndarray) -> None:
-        """Forget the previous plan and statistics before a run from the 6-DOF state x0."""
-        self._plan: np.ndarray | None = None
-        self._plan_index = 0
-        self._calls = 0
-        self._t_prev = self._hover.copy()
-        self.status_counts: Counter[str] = Counter()
-        self.last_status = "ok"
-        self.last_iterations = 0
-        self.last_solve_ms = 0.0
-        self.observer.reset()
-        self._d_body = np.zeros(4)
-        self._effort_ref = self._hover.copy()
-        self._reset_solver(np.asarray(x0, dtype=float))
-
-    def set_health(self, health: np.ndarray) -> None:
-        """Thruster health factors 0..1: the thrust bounds follow them, and the hover
-        fallback and effort reference become the nominal trim clipped into them (a trim
-        with a dead thruster's box of zero width is not computed on the control path)."""
-        self.health = np.clip(np.asarray(health, dtype=float), 0.0, 1.0)
-        self._hover = np.clip(self._hover_nominal, *self.thrust_bounds())
-
-    def inject_failures(self, calls: set[int]) -> None:
-        """Test hook: treat the solves of these call indices (0-based, since reset) as failed."""
-        self._inject = set(calls)
-
-    def thrust_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """[T_REV, T_FWD] x health per thruster [N]."""
-        t = self.params.thrusters
-        return t.t_rev_n * self.health, t.t_fwd_n * self.health
-
-    def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Thrust command [N] (4,) for the pose reference [x, y, z, psi] (m, rad)."""
-        tic = time.perf_counter()
-        x_hat = np.asarray(x_hat, dtype=float)
-        reference = np.array(reference, dtype=float)
-        # Offset-free: the disturbance estimate enters the prediction, and the effort cost
-        # is centred on the thrust that cancels it (controllers/disturbance.py).
-        self._d_body = body_disturbance(self.observer.update(x_hat), float(x_hat[5]))
-        lo, hi = self.thrust_bounds()
-        self._effort_ref = np.minimum(np.maximum(
-            self._hover_nominal + cancelling_thrust(self._B4, self._d_body), lo), hi)
-        # Bring a far target within position_cap_m, so the position term cannot outweigh
-        # depth: the vehicle approaches at full authority with its depth held.
-        offset = reference[0:3] - x_hat[0:3]
-        dist = float(np.linalg.norm(offset))
-        if dist > self.config.position_cap_m:
-            reference[0:3] = x_hat[0:3] + offset * (self.config.position_cap_m / dist)
-        plan, self.last_iterations, status = self._solve(x_hat, reference)
-        self.last_solve_ms = (time.perf_counter() - tic) * 1e3
-        self._before = (self._plan, self._plan_index, x_hat)  # for overrun()
-        budget = self.config.time_budget_ms
-        failed = (plan is None or (budget > 0.0 and self.last_solve_ms > budget)
-                  or self._calls in self._inject)
-        self._calls += 1
-        if not failed:
-            self._commit()
-            self._plan, self._plan_index = plan, 0
-            self.last_status = status
-        else:
-            self._discard()
-            self._shift_or_hover(self._plan, self._plan_index, "fallback")
-        return self._emit(x_hat)
-
-    def overrun(self) -> np.ndarray:
-        """The command when the last step's solve missed its deadline (the harness's
-        compute model, :mod:`wievle_ocp.compute`): the previous plan shifted by one step,
-        as after a failed solve, or the hover trim when it has run out. The late solution
-        still warm-starts the next solve (it did finish, only too late to act)."""
-        plan, index, x_hat = self._before
-        self.status_counts[self.last_status] -= 1
-        self._shift_or_hover(plan, index, "overrun")
-        return self._emit(x_hat)
-
-    def _shift_or_hover(self, plan: np.ndarray | None, index: int, kind: str) -> None:
-        """Fall back to the next step of ``plan`` (status "KIND-shifted"), or to the hover
-        trim when it has none left ("KIND-hover")."""
-        if plan is not None and index + 1 < len(plan):
-            self._plan, self._plan_index = plan, index + 1
-            self.last_status = f"{kind}-shifted"
-        else:
-            self._plan = None
-            self.last_status = f"{kind}-hover"
-
-    def _emit(self, x_hat: np.ndarray) -> np.ndarray:
-        """Count the status and return the plan's (or the hover) command in the bounds,
-        recorded for the observer."""
-        self.status_counts[self.last_status] += 1
-        cmd = self._hover if self._plan is None else self._plan[self._plan_index]
-        lo, hi = self.thrust_bounds()
-        self._t_prev = np.minimum(np.maximum(cmd, lo), hi)
-        self.observer.record(x_hat, self._t_prev)
-        return self._t_prev.copy()
-
-    # ------------------------------------------------------------------ for subclasses
-    def _reset_solver(self, x0: np.ndarray) -> None:
-        raise NotImplementedError
-
-    def _solve(self, x: np.ndarray, reference: np.ndarray
-               ) -> tuple[np.ndarray | None, int, str]:
-        raise NotImplementedError
-
-    def _commit(self) -> None:
-        raise NotImplementedError
-
-    def _discard(self) -> None:
-        raise NotImplementedError
+def environment_data(env: Environment, depth_min: float, margin: float
+                     ) -> tuple[dict[str, int | float], dict[str, tuple[str, np.ndarray]]]:
+    """Depth limits, walls and blocks of the soft rows (:func:`soft_rows`) for the C step."""
+    faces = [box.faces() for box in env.boxes]
+    defines: dict[str, int | float] = {
+        "WV_DEPTH_MIN": depth_min, "WV_DEPTH_MAX": env.depth_max_m, "WV_MARGIN": margin,
+        "WV_NWALLS": len(env.walls), "WV_NBOXES": len(env.boxes),
+        "WV_STATIC_ROWS": int(not env.boxes)}
+    arrays = {
+        "wv_wall_normal": ("double", np.array([w.normal for w in env.walls], dtype=float)),
+        "wv_wall_point": ("double", np.array([w.point for w in env.walls], dtype=float)),
+        "wv_box_normal": ("double", np.array([[f[0] for f in fs] for fs in faces])),
+        "wv_box_offset": ("double", np.array([[f[1] for f in fs] for fs in faces]))}
+    return defines, arrays
 
 
 @lru_cache(maxsize=32)
@@ -480,7 +327,7 @@ def hover_model(params: VehicleParams, dt: float) -> tuple[np.ndarray, np.ndarra
 
     Computed once per process for each vehicle and step; the arrays are read-only.
     """
-    point = trim(params, 5.0).require()
+    point = trim(params, HOVER_DEPTH_M).require()
     return _read_only(*linearise(params, point.x, point.thrust, 4).discretise(dt))
 
 
@@ -514,6 +361,7 @@ class LinearMPC(HorizonController):
 
     with e_{k+1} = A e_k + B u_k + E d_hat and u_ref = T_ref - T_hover, the thrust that cancels
     the disturbance estimate (:mod:`controllers.disturbance`; zero with the observer off).
+    The step runs in C (``wievle_ctrl.c``, the linear branch of ``solve``).
 
     Parameters
     ----------
@@ -539,69 +387,37 @@ class LinearMPC(HorizonController):
         self.qp = StageQP(self.layout, stage, 2.0 * riccati_terminal(params, cfg),
                           2.0 * cfg.r_effort, 2.0 * cfg.r_rate, 2.0 * cfg.slack_l2, (0, 1, 2),
                           cfg.rate_limit_n > 0, cfg.osqp_eps, cfg.osqp_max_iter)
-        N = cfg.horizon
-        self._A = np.broadcast_to(self._Ad, (N, 8, 8))
-        self._B = np.broadcast_to(self._Bd, (N, 8, N_THRUST))
         self._margin = params.hull.radius_m + cfg.wall_margin_m
         self._depth_min = max(self.env.depth_min_m, cfg.depth_min_m)
-        self.reset(np.r_[0.0, 0.0, 5.0, np.zeros(9)])
+        self._start()
 
-    def _reset_solver(self, x0: np.ndarray) -> None:
-        self._z: np.ndarray | None = None
-        self._y: np.ndarray | None = None
-        self._candidate: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._world_xy = np.tile(x0[0:2], (self.config.horizon, 1))
-
-    def _solve(self, x: np.ndarray, reference: np.ndarray
-               ) -> tuple[np.ndarray | None, int, str]:
+    def _problem(self) -> NativeProblem:
+        """The C step's data; OSQP is set up on the QP of a start at hover on the target."""
         cfg, L = self.config, self.layout
-        e0 = error_state(x, reference)
-        psi = x[5]
-        R = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
-        # Soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1].
-        rows = soft_rows(self.env, self._world_xy, self._depth_min, self._margin,
+        own = ({"WV_LINEAR": 1, "WV_REAL_TIME": 0, "WV_YAW": 3, "WV_ITERATE_BUDGET_MS": 0.0},
+               {"wv_Ad": ("double", self._Ad), "wv_Bd": ("double", self._Bd),
+                "wv_Ed": ("double", self._Ed), "wv_model_states": ("int", np.arange(8)),
+                "wv_x_hi": ("double", np.full(8, np.inf)),
+                "wv_z_lo": ("double", np.zeros(1)), "wv_z_hi": ("double", np.zeros(1)),
+                "wv_q_extra": ("double", np.zeros(1))})
+        defines, arrays = merge_data(self._common_data(), self.qp.native_data(),
+                                     environment_data(self.env, self._depth_min, self._margin),
+                                     own)
+        rows = soft_rows(self.env, np.zeros((L.N, 2)), self._depth_min, self._margin,
                          cfg.box_sharpness)
-        G = rows.G.copy()
-        G[:, :, 0:2] = rows.G[:, :, 0:2] @ R
-        g = rows.g - rows.G @ reference[0:3]
-        c = np.tile(-self._Ed @ self._d_body, (L.N, 1))   # x+ = A x + B u - c, c = -E d
-        c[0] -= self._Ad @ e0
+        Ax = self.qp.matrix_values(np.broadcast_to(self._Ad, (L.N, 8, 8)),
+                                   np.broadcast_to(self._Bd, (L.N, 8, N_THRUST)), rows.G)
         lo_t, hi_t = self.thrust_bounds()
-        z_lo = L.join(np.full((L.N, L.n), -np.inf), np.tile(lo_t - self._hover_nominal,
-                                                            (L.N, 1)), np.zeros((L.N, L.ns)))
-        z_hi = L.join(np.full((L.N, L.n), np.inf), np.tile(hi_t - self._hover_nominal,
-                                                           (L.N, 1)),
+        z_lo = L.join(np.full((L.N, L.n), -np.inf),
+                      np.tile(lo_t - self._hover_nominal, (L.N, 1)), np.zeros((L.N, L.ns)))
+        z_hi = L.join(np.full((L.N, L.n), np.inf),
+                      np.tile(hi_t - self._hover_nominal, (L.N, 1)),
                       np.full((L.N, L.ns), np.inf))
-        lo, hi = self.qp.bounds(c, g, cfg.rate_limit_n, z_lo, z_hi)
-        if cfg.rate_limit_n > 0:
-            du_prev = self._t_prev - self._hover_nominal
-            lo[-L.nz + L.u0:-L.nz + L.u0 + L.m] = np.maximum(
-                lo[-L.nz + L.u0:-L.nz + L.u0 + L.m], du_prev - cfg.rate_limit_n)
-            hi[-L.nz + L.u0:-L.nz + L.u0 + L.m] = np.minimum(
-                hi[-L.nz + L.u0:-L.nz + L.u0 + L.m], du_prev + cfg.rate_limit_n)
+        lo, hi = self.qp.bounds(np.zeros((L.N, L.n)), rows.g, cfg.rate_limit_n, z_lo, z_hi)
         q = np.zeros(L.nz)
         q[L.s0:] = cfg.slack_l1
-        q[L.u0:L.u0 + L.m] -= 2.0 * cfg.r_rate * (self._t_prev - self._hover_nominal)
-        q[L.u0:L.s0] -= 2.0 * cfg.r_effort * np.tile(self._effort_ref - self._hover_nominal, L.N)
-        z_warm = None if self._z is None else self._shift(self._z)
-        z, y, iters = self.qp.solve(q, lo, hi, self.qp.matrix_values(self._A, self._B, G), None,
-                                    z_warm, self._y)
-        if z is None:
-            self._candidate = None
-            return None, iters, "ok"
-        X, U, _ = L.split(z)
-        self._candidate = (z, y, reference[0:2] + X[:, 0:2] @ R.T)
-        return U + self._hover_nominal, iters, "ok"
-
-    def _shift(self, z: np.ndarray) -> np.ndarray:
-        X, U, S = self.layout.split(z)
-        return self.layout.join(np.r_[X[1:], X[-1:]], np.r_[U[1:], U[-1:]],
-                                np.r_[S[1:], S[-1:]])
-
-    def _commit(self) -> None:
-        assert self._candidate is not None
-        self._z, self._y, world = self._candidate
-        self._world_xy = np.r_[world[1:], world[-1:]]
-
-    def _discard(self) -> None:
-        self._world_xy = np.r_[self._world_xy[1:], self._world_xy[-1:]]
+        Px = self.qp.hessian_values(np.ones(L.nz))
+        arrays |= {"wv_Ax_setup": ("double", Ax), "wv_Px_setup": ("double", Px)}
+        qp = self.qp.osqp_problem(q, lo, hi, Ax, Px)
+        return NativeProblem(defines, arrays, self._observer_functions(), qp,
+                             f"mpc-linear for the {self.params.name!r} vehicle")

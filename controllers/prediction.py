@@ -7,8 +7,8 @@ observer). The thesis preset is stiff (quadratic drag 70.5 |v| v N on 2.27 kg; y
 4.76 |r| r N m on 0.051 kg m^2), so the sub-steps are chosen from the largest damping rate
 at the prediction's velocity bounds (:func:`rk4_substeps`).
 
-The maps the controllers evaluate every step are compiled to C (:mod:`models.codegen`)
-and, like the velocity bounds, built once per process for each vehicle and rate.
+The maps are built once per process for each vehicle and rate, like the velocity bounds;
+the MPCs run them as generated C (:mod:`controllers.native`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import casadi as ca
 import numpy as np
 
 from models.authority import attainable_wrench
-from models.codegen import compiled
 from models.dynamics import state_derivative
 from models.integrators import rk4_step
 from models.params import VehicleParams
@@ -67,23 +66,32 @@ def rk4_substeps(params: VehicleParams, dt: float, nu_max: np.ndarray) -> int:
 def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: int
                  ) -> tuple[ca.Function, ca.Function]:
     """The shooting map F (:func:`shooting_expression`) at N stages at once, alone and with
-    its Jacobians, compiled (:func:`models.codegen.compiled`).
+    its Jacobians (interpreted: the nonlinear MPC generates them into its C step,
+    :mod:`controllers.native`).
 
     Returns
     -------
     F_val : casadi.Function
-        (X (n, N), T (4, N), d (4,)) -> F (n, N); d is the same at every stage.
+        ``wv_F_val``: (X (n, N), T (4, N), d (4, N)) -> F (n, N); the MPCs pass the same d
+        at every stage.
     F_jac : casadi.Function
-        (X, T, d) -> (F, dF/dx (n, n N), dF/dT (n, 4 N), F_0 (n, N)), Jacobians
-        horizontally concatenated; F_0 = F - dF/dx x - dF/dT T is the constant of the
-        linearisation F(x + dx, T + dT) ~ F_0 + dF/dx (x + dx) + dF/dT (T + dT).
+        ``wv_F_jac``: (X, T, d) -> (F, dF/dx (n, n N), dF/dT (n, 4 N), F_0 (n, N)),
+        Jacobians horizontally concatenated; F_0 = F - dF/dx x - dF/dT T is the constant
+        of the linearisation F(x + dx, T + dT) ~ F_0 + dF/dx (x + dx) + dF/dT (T + dT).
     """
     x, thrust, d, x_next = shooting_expression(params, dof, dt, substeps)
     F = ca.Function("F", [x, thrust, d], [x_next], {"cse": True})
     A, B = ca.densify(ca.jacobian(x_next, x)), ca.densify(ca.jacobian(x_next, thrust))
     F_jac = ca.Function("F_jac", [x, thrust, d], [x_next, A, B, x_next - A @ x - B @ thrust],
                         {"cse": True})
-    return compiled(F.map(N, "serial")), compiled(F_jac.map(N, "serial"))
+    return renamed(F.map(N, "serial"), "wv_F_val"), renamed(F_jac.map(N, "serial"), "wv_F_jac")
+
+
+def renamed(function: ca.Function, name: str) -> ca.Function:
+    """The same Function under another name (the C symbol it is generated as)."""
+    args = function.mx_in()
+    out = function.call(args)
+    return ca.Function(name, args, out, function.name_in(), function.name_out())
 
 
 def shooting_expression(params: VehicleParams, dof: int, dt: float, substeps: int

@@ -14,7 +14,6 @@ from controllers.mpc_config import MPC_DIR, load_mpc_config
 from controllers.nmpc import NonlinearMPC
 from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
 from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment
 from models.params import load_params
 from models.trim import trim
 from wievle_ocp.results import SimResult
@@ -97,7 +96,7 @@ def test_an_injected_solver_failure_uses_the_shifted_plan_then_hover():
     ctrl.reset(x0)
     ctrl.inject_failures({1, 2} | set(range(5, 5 + ctrl.config.horizon + 1)))
     ctrl.step(0.0, x0, ref)
-    plan = ctrl._plan.copy()
+    plan = ctrl.plan
     statuses, commands = [], []
     for k in range(1, 5 + ctrl.config.horizon + 1):
         commands.append(ctrl.step(k * ctrl.dt, x0, ref))
@@ -106,7 +105,7 @@ def test_an_injected_solver_failure_uses_the_shifted_plan_then_hover():
     np.testing.assert_allclose(commands[0:2], plan[1:3])
     assert statuses[2:4] == ["rt"] * 2
     assert statuses[-1] == "fallback-hover"
-    np.testing.assert_allclose(commands[-1], ctrl._hover)
+    np.testing.assert_allclose(commands[-1], trim(params, 5.0).thrust)
     counts = ctrl.status_counts
     assert counts["fallback-shifted"] + counts["fallback-hover"] == 2 + ctrl.config.horizon + 1
 
@@ -132,7 +131,7 @@ def test_near_hover_nmpc_and_linear_mpc_plan_the_same_thrust():
         for ctrl in (NonlinearMPC(params, config), LinearMPC(params, config)):
             ctrl.reset(x0)
             ctrl.step(0.0, x0, np.array([move, -move, 5.0 + move, 0.0]))
-            plans.append(ctrl._plan)
+            plans.append(ctrl.plan)
         excursion = np.abs(plans[1] - plans[1][-1]).max()
         assert excursion > 10.0 * move  # the plans do move the thrusters
         diff[move] = (np.abs(plans[0] - plans[1]).max(), excursion)
@@ -210,8 +209,9 @@ def test_an_exceeded_time_budget_falls_back_to_hover(name):
     # A budget no solve can meet (1 ns) makes the timing check deterministic: every call is
     # late, there is never a plan to shift, so every command is the hover trim.
     params = load_params("thesis")
-    ctrl = make_controller(name, params, "pose", 0.1, Environment())
-    ctrl.config = replace(ctrl.config, time_budget_ms=1e-6)
+    config = replace(load_mpc_config("thesis"), time_budget_ms=1e-6)
+    ctrl = (NonlinearMPC(params, config, real_time=True) if name == "nmpc-rt"
+            else LinearMPC(params, config))
     x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
     ctrl.reset(x0)
     hover = trim(params, 5.0).thrust

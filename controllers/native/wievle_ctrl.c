@@ -1,0 +1,753 @@
+/* The WIEVLE MPC step in C: see wievle_ctrl.h for the API and
+ * controllers/linear_mpc.py, controllers/nmpc.py (wievle-ocp) for the formulation.
+ *
+ * wv_data.h (generated per controller) fixes the problem: sizes, weights, bounds, the
+ * constraint pattern, walls and blocks. wv_model.h (CasADi code generation) holds the
+ * shooting map and its Jacobians (nonlinear MPC) and the observer's one-step prediction;
+ * wv_workspace.h (OSQP code generation, embedded mode 2) the QP solver.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include "wievle_ctrl.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "osqp.h"
+#include "wv_data.h"
+#include "wv_model.h"
+#include "wv_workspace.h"
+
+#define NU 4
+#define TWO_PI 6.283185307179586
+#define MAX_HALVINGS 4
+
+struct wievle_ctrl {
+  double health[NU], hover[NU];            /* health, hover trim clipped into its bounds */
+  int has_plan, plan_index;                /* the plan in effect */
+  double plan[WV_N * NU];
+  int calls;
+  double t_prev[NU];                       /* the last command */
+  /* disturbance observer (controllers/disturbance.py) */
+  double d_hat[4];
+  int obs_has_prev;
+  double obs_x[8], obs_T[NU];
+  double d_body[4], effort_ref[NU];
+  /* solver state: accepted solution z, y (warm start) and the candidate of this step */
+  double z[WV_NZ], y[WV_NROWS];
+  int has_z, has_y, fresh;
+  double cand_z[WV_NZ], cand_y[WV_NROWS], cand_world[WV_N * 2];
+  int has_cand;
+  double world_xy[WV_N * 2];               /* linear MPC: predicted positions (soft rows) */
+  double Ax_last[WV_NA], Px_last[WV_NP];   /* the matrices OSQP holds */
+  /* before the last step's decision (for overrun) */
+  int before_has_plan, before_index;
+  double before_plan[WV_N * NU], before_x[12];
+  /* statistics */
+  int status, iterations, qp_iterations;
+  double solve_ms;
+  /* CasADi work memory */
+  casadi_int *iw;
+  double *w;
+  const double **arg;
+  double **res;
+};
+
+static int g_instances = 0;
+
+/* ------------------------------------------------------------------ small helpers */
+static double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+static double now_ms(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return 1e3 * (double)ts.tv_sec + 1e-6 * (double)ts.tv_nsec;
+}
+
+static void thrust_bounds(const wievle_ctrl *c, double lo[NU], double hi[NU]) {
+  for (int i = 0; i < NU; ++i) {
+    lo[i] = WV_T_REV * c->health[i];
+    hi[i] = WV_T_FWD * c->health[i];
+  }
+}
+
+static int all_finite(const double *v, int n) {
+  for (int i = 0; i < n; ++i)
+    if (!isfinite(v[i])) return 0;
+  return 1;
+}
+
+/* Solve the 4x4 system S f = b by Gaussian elimination with partial pivoting. */
+static void solve4(double S[16], double b[4], double f[4]) {
+  for (int k = 0; k < 4; ++k) {
+    int p = k;
+    for (int i = k + 1; i < 4; ++i)
+      if (fabs(S[i * 4 + k]) > fabs(S[p * 4 + k])) p = i;
+    if (p != k) {
+      for (int j = 0; j < 4; ++j) {
+        double t = S[k * 4 + j]; S[k * 4 + j] = S[p * 4 + j]; S[p * 4 + j] = t;
+      }
+      double t = b[k]; b[k] = b[p]; b[p] = t;
+    }
+    for (int i = k + 1; i < 4; ++i) {
+      double m = S[i * 4 + k] / S[k * 4 + k];
+      for (int j = k; j < 4; ++j) S[i * 4 + j] -= m * S[k * 4 + j];
+      b[i] -= m * b[k];
+    }
+  }
+  for (int i = 3; i >= 0; --i) {
+    double s = b[i];
+    for (int j = i + 1; j < 4; ++j) s -= S[i * 4 + j] * f[j];
+    f[i] = s / S[i * 4 + i];
+  }
+}
+
+/* the 4-DOF state [x y z psi u v w r] inside the 6-DOF one */
+static const int DOF4[8] = {0, 1, 2, 5, 6, 7, 8, 11};
+
+/* ------------------------------------------------------------------ observer */
+/* controllers/disturbance.py, DisturbanceObserver.update */
+static void observer_update(wievle_ctrl *c, const double x_hat[12]) {
+#if WV_OBSERVER
+  if (!c->obs_has_prev) return;
+  double predicted[8], J[16];   /* J: d nu+ / d T, column-major (CasADi) */
+  c->arg[0] = c->obs_x; c->arg[1] = c->obs_T; c->arg[2] = c->d_hat;
+  c->res[0] = predicted; c->res[1] = J;
+  wv_obs(c->arg, c->res, c->iw, c->w, 0);
+  double nu_error[4];
+  for (int i = 0; i < 4; ++i) nu_error[i] = x_hat[DOF4[4 + i]] - predicted[4 + i];
+  /* d enters as the body wrench B4 T does: d nu+ / d d_body = J B4^-1 */
+  double S[16];
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) {
+      double s = 0.0;
+      for (int k = 0; k < 4; ++k) s += J[k * 4 + i] * wv_B4inv[k * 4 + j];
+      S[i * 4 + j] = s;
+    }
+  double f[4];
+  solve4(S, nu_error, f);
+  double psi = 0.5 * (c->obs_x[3] + predicted[3]);   /* mid-step heading */
+  double cs = cos(psi), sn = sin(psi);
+  double force_ned[4] = {cs * f[0] - sn * f[1], sn * f[0] + cs * f[1], f[2], f[3]};
+  for (int i = 0; i < 4; ++i)
+    c->d_hat[i] = clip(c->d_hat[i] + WV_OBS_GAIN * force_ned[i], -wv_obs_bound[i],
+                       wv_obs_bound[i]);
+#else
+  (void)c; (void)x_hat;
+#endif
+}
+
+static void observer_record(wievle_ctrl *c, const double x_hat[12], const double T[NU]) {
+#if WV_OBSERVER
+  for (int i = 0; i < 8; ++i) c->obs_x[i] = x_hat[DOF4[i]];
+  for (int i = 0; i < 4; ++i)   /* the RK4 sub-steps are stable within the bounds */
+    c->obs_x[4 + i] = clip(c->obs_x[4 + i], -wv_obs_nu_max[i], wv_obs_nu_max[i]);
+  memcpy(c->obs_T, T, sizeof(double) * NU);
+  c->obs_has_prev = 1;
+#else
+  (void)c; (void)x_hat; (void)T;
+#endif
+}
+
+/* ------------------------------------------------------------------ QP pieces */
+/* Soft rows G p + s >= g per stage (controllers/linear_mpc.py, soft_rows): depth,
+   walls, blocks (smooth maximum of the face distances, linearised at xy). */
+static void soft_rows(const double *xy, double *G, double *g) {
+  for (int k = 0; k < WV_N; ++k) {
+    double *Gk = G + k * WV_NS * 3, *gk = g + k * WV_NS;
+    int r = 0;
+    Gk[0] = 0.0; Gk[1] = 0.0; Gk[2] = 1.0; gk[r++] = WV_DEPTH_MIN;
+    Gk[3] = 0.0; Gk[4] = 0.0; Gk[5] = -1.0; gk[r++] = -WV_DEPTH_MAX;
+    for (int i = 0; i < WV_NWALLS; ++i, ++r) {
+      const double *n = wv_wall_normal + 2 * i, *p = wv_wall_point + 2 * i;
+      Gk[3 * r] = n[0]; Gk[3 * r + 1] = n[1]; Gk[3 * r + 2] = 0.0;
+      gk[r] = WV_MARGIN + (n[0] * p[0] + n[1] * p[1]);
+    }
+    for (int b = 0; b < WV_NBOXES; ++b, ++r) {
+      const double *nb = wv_box_normal + 8 * b, *cb = wv_box_offset + 4 * b;
+      double a[4], a_max = -INFINITY, e[4], sum = 0.0;
+      for (int f = 0; f < 4; ++f) {
+        a[f] = WV_KAPPA * ((xy[2 * k] * nb[2 * f] + xy[2 * k + 1] * nb[2 * f + 1]) - cb[f]);
+        if (a[f] > a_max) a_max = a[f];
+      }
+      for (int f = 0; f < 4; ++f) { e[f] = exp(a[f] - a_max); sum += e[f]; }
+      double h = (a_max + log(sum)) / WV_KAPPA, gr[2] = {0.0, 0.0};
+      for (int f = 0; f < 4; ++f) {
+        gr[0] += (e[f] / sum) * nb[2 * f];
+        gr[1] += (e[f] / sum) * nb[2 * f + 1];
+      }
+      Gk[3 * r] = gr[0]; Gk[3 * r + 1] = gr[1]; Gk[3 * r + 2] = 0.0;
+      gk[r] = WV_MARGIN + log(4.0) / WV_KAPPA - h + (gr[0] * xy[2 * k] + gr[1] * xy[2 * k + 1]);
+    }
+  }
+}
+
+/* Row bounds from the dynamics constants c (N, nx), soft bounds g and variable bounds. */
+static void row_bounds(const double *cdyn, const double *g, const double *z_lo,
+                       const double *z_hi, double *lo, double *hi) {
+  for (int i = 0; i < WV_R_SOFT; ++i) lo[i] = hi[i] = cdyn[i];
+  for (int i = WV_R_SOFT; i < WV_R_RATE; ++i) { lo[i] = g[i - WV_R_SOFT]; hi[i] = INFINITY; }
+  for (int i = WV_R_RATE; i < WV_R_BOX; ++i) { lo[i] = -WV_RATE_LIMIT_N; hi[i] = WV_RATE_LIMIT_N; }
+  for (int i = 0; i < WV_NZ; ++i) { lo[WV_R_BOX + i] = z_lo[i]; hi[WV_R_BOX + i] = z_hi[i]; }
+}
+
+/* Constraint values in OSQP's CSC order: [-1 (head), A_1..A_{N-1}, B_0..B_{N-1}, G, tail]
+   permuted (controllers/linear_mpc.py, StageQP.matrix_values). A, B, G row-major. */
+static void matrix_values(const double *A, const double *B, const double *G, double *Ax) {
+  static double v[WV_NA];
+  int p = 0;
+  for (int i = 0; i < WV_N * WV_NX; ++i) v[p++] = -1.0;
+  for (int i = WV_NX * WV_NX; i < WV_N * WV_NX * WV_NX; ++i) v[p++] = A[i];
+  for (int i = 0; i < WV_N * WV_NX * NU; ++i) v[p++] = B[i];
+  for (int i = 0; i < WV_N * WV_NS * 3; ++i) v[p++] = G[i];
+  for (int i = 0; i < WV_N * WV_NS; ++i) v[p++] = 1.0;
+  for (int i = 0; i < WV_N_RATE; ++i) v[p++] = 1.0;
+  for (int i = 0; i < WV_N_RATE; ++i) v[p++] = -1.0;
+  for (int i = 0; i < WV_NZ; ++i) v[p++] = 1.0;
+  for (int i = 0; i < WV_NA; ++i) Ax[i] = v[wv_perm[i]];
+}
+
+/* One QP solve warm-started at (z, y) when there is one; returns 1 on success. */
+static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                    const double *Ax, const double *Px, const double *z_warm,
+                    const double *y_warm, double *z_out, double *y_out, int *iters) {
+  static double l_c[WV_NROWS], u_c[WV_NROWS];
+  OSQPSolver *s = &wv_solver;
+  for (int i = 0; i < WV_NROWS; ++i) {   /* OSQP's infinity, as its Python interface does */
+    l_c[i] = fmax(lo[i], -OSQP_INFTY);
+    u_c[i] = fmin(hi[i], OSQP_INFTY);
+  }
+  osqp_update_data_vec(s, q, l_c, u_c);
+  int new_A = memcmp(Ax, c->Ax_last, sizeof(double) * WV_NA) != 0;
+  int new_P = Px != NULL && memcmp(Px, c->Px_last, sizeof(double) * WV_NP) != 0;
+  if (new_A || new_P) {
+    osqp_update_data_mat(s, new_P ? Px : OSQP_NULL, OSQP_NULL, WV_NP,
+                         new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA);
+    if (new_A) memcpy(c->Ax_last, Ax, sizeof(double) * WV_NA);
+    if (new_P) memcpy(c->Px_last, Px, sizeof(double) * WV_NP);
+  }
+  if (z_warm != NULL && y_warm != NULL) osqp_warm_start(s, z_warm, y_warm);
+  osqp_solve(s);
+  *iters = (int)s->info->iter;
+  memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
+  int st = (int)s->info->status_val;
+  if (st != OSQP_SOLVED && st != OSQP_SOLVED_INACCURATE) return 0;
+  if (!all_finite(s->solution->x, WV_NZ)) return 0;
+  memcpy(z_out, s->solution->x, sizeof(double) * WV_NZ);
+  return 1;
+}
+
+/* z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N]: every block moved one stage earlier, the last
+   stage repeated (the warm start of the next step). */
+static void shift_blocks(const double *z, double *out) {
+  const int width[3] = {WV_NX, NU, WV_NS};
+  int off = 0;
+  for (int b = 0; b < 3; ++b) {
+    int w = width[b];
+    memcpy(out + off, z + off + w, sizeof(double) * (WV_N - 1) * w);
+    memcpy(out + off + (WV_N - 1) * w, z + off + (WV_N - 1) * w, sizeof(double) * w);
+    off += WV_N * w;
+  }
+}
+
+#define U0 (WV_N * WV_NX)
+#define S0 (WV_N * (WV_NX + NU))
+
+#if !WV_LINEAR
+/* ------------------------------------------------------------------ nonlinear MPC */
+/* controllers/nmpc.py, NonlinearMPC._solve: Gauss-Newton SQP on the multiple-shooting QP;
+   one iteration (real-time iteration) or up to max_iter with a line search. */
+
+/* F (and with A, B, F0 the Jacobians) at x_0, X[:-1], U, d_hat. */
+static void eval_stages(wievle_ctrl *c, int jac, const double *x0, const double *z,
+                        double *F, double *A, double *B, double *F0) {
+  static double xs[WV_N * WV_NX], ds[WV_N * 4];   /* the map takes d at every stage */
+  memcpy(xs, x0, sizeof(double) * WV_NX);
+  memcpy(xs + WV_NX, z, sizeof(double) * (WV_N - 1) * WV_NX);
+  for (int k = 0; k < WV_N; ++k) memcpy(ds + 4 * k, c->d_hat, sizeof(double) * 4);
+  c->arg[0] = xs; c->arg[1] = z + U0; c->arg[2] = ds;
+  c->res[0] = F;
+  if (jac) {
+    c->res[1] = A; c->res[2] = B; c->res[3] = F0;
+    wv_F_jac(c->arg, c->res, c->iw, c->w, 0);
+  } else {
+    wv_F_val(c->arg, c->res, c->iw, c->w, 0);
+  }
+}
+
+static void residual(const double *z, const double *z_ref, double ref_yaw, double *rho) {
+  for (int i = 0; i < WV_NZ; ++i) rho[i] = z[i] - z_ref[i];
+  for (int k = 0; k < WV_N; ++k) {
+    int i = k * WV_NX + WV_YAW;
+    rho[i] = 2.0 * sin((z[i] - ref_yaw) / 2.0);
+  }
+}
+
+static void pfull_times(const double *v, double *out) {
+  for (int i = 0; i < WV_NZ; ++i) {
+    double s = 0.0;
+    for (int p = wv_Pf_ptr[i]; p < wv_Pf_ptr[i + 1]; ++p) s += wv_Pf_val[p] * v[wv_Pf_idx[p]];
+    out[i] = s;
+  }
+}
+
+/* L1 merit: cost + mu |defects|_1 (Nocedal & Wright 2006, eq. 18.27). */
+static double merit(wievle_ctrl *c, const double *z, const double *x0, const double *z_ref,
+                    double ref_yaw, const double *q_extra, double mu) {
+  static double F[WV_N * WV_NX], rho[WV_NZ], Prho[WV_NZ];
+  eval_stages(c, 0, x0, z, F, NULL, NULL, NULL);
+  residual(z, z_ref, ref_yaw, rho);
+  pfull_times(rho, Prho);
+  double cost = 0.0, lin = 0.0, defects = 0.0;
+  for (int i = 0; i < WV_NZ; ++i) { cost += rho[i] * Prho[i]; lin += q_extra[i] * z[i]; }
+  for (int i = 0; i < WV_N * WV_NX; ++i) defects += fabs(F[i] - z[i]);
+  return 0.5 * cost + lin + mu * defects;
+}
+
+/* Returns 1 with the plan in c->cand_z (its inputs), 0 when the QP failed. */
+static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
+                 int *status) {
+  static double x0[WV_NX], z[WV_NZ], z_ref[WV_NZ], z_lo[WV_NZ], z_hi[WV_NZ], q_extra[WV_NZ];
+  static double F[WV_N * WV_NX], Ak[WV_N * WV_NX * WV_NX], Bk[WV_N * WV_NX * NU];
+  static double F0[WV_N * WV_NX], A[WV_N * WV_NX * WV_NX], B[WV_N * WV_NX * NU];
+  static double cdyn[WV_N * WV_NX], G[WV_N * WV_NS * 3], g[WV_N * WV_NS], xy[WV_N * 2];
+  static double lo[WV_NROWS], hi[WV_NROWS], d[WV_NZ], rho[WV_NZ], tmp[WV_NZ], q[WV_NZ];
+  static double Px[WV_NP], Ax[WV_NA], z_new[WV_NZ], y_new[WV_NROWS], trial[WV_NZ];
+  const int n = WV_NX;
+  /* model state: yaw within pi of the reference, velocities within the bounds */
+  for (int i = 0; i < n; ++i) x0[i] = x[wv_model_states[i]];
+  x0[WV_YAW] = ref[3] + remainder(x0[WV_YAW] - ref[3], TWO_PI);
+  for (int i = 0; i < n; ++i) x0[i] = clip(x0[i], -wv_x_hi[i], wv_x_hi[i]);
+  if (c->fresh) memcpy(z, c->z, sizeof z); else shift_blocks(c->z, z);
+  double turns = nearbyint((x0[WV_YAW] - z[WV_YAW]) / TWO_PI);
+  if (turns != 0.0)
+    for (int k = 0; k < WV_N; ++k) z[k * n + WV_YAW] += TWO_PI * turns;
+  memset(z_ref, 0, sizeof z_ref);
+  for (int k = 0; k < WV_N; ++k) {
+    for (int j = 0; j < 3; ++j) z_ref[k * n + j] = ref[j];
+    for (int j = 0; j < NU; ++j) z_ref[U0 + k * NU + j] = c->effort_ref[j];
+  }
+  double lo_t[NU], hi_t[NU];
+  thrust_bounds(c, lo_t, hi_t);
+  memcpy(z_lo, wv_z_lo, sizeof z_lo);
+  memcpy(z_hi, wv_z_hi, sizeof z_hi);
+  for (int k = 0; k < WV_N; ++k)
+    for (int j = 0; j < NU; ++j) { z_lo[U0 + k * NU + j] = lo_t[j]; z_hi[U0 + k * NU + j] = hi_t[j]; }
+  if (WV_RATE_LIMIT_N > 0.0)
+    for (int j = 0; j < NU; ++j) {
+      z_lo[U0 + j] = fmax(lo_t[j], c->t_prev[j] - WV_RATE_LIMIT_N);
+      z_hi[U0 + j] = fmin(hi_t[j], c->t_prev[j] + WV_RATE_LIMIT_N);
+    }
+  memcpy(q_extra, wv_q_extra, sizeof q_extra);
+  /* with the effort residual centred on T_ref, this centres the rate term on T_prev */
+  for (int j = 0; j < NU; ++j) q_extra[U0 + j] -= 2.0 * WV_RATE_WEIGHT * (c->t_prev[j] - c->effort_ref[j]);
+  if (WV_STATIC_ROWS) soft_rows(xy, G, g);   /* xy unused without blocks */
+
+  double tic = now_ms();
+  int have_y = c->has_y, converged = 0, iters = 0;
+  static double y[WV_NROWS];
+  memcpy(y, c->y, sizeof y);
+  c->qp_iterations = 0;
+  int n_iter = WV_REAL_TIME ? 1 : WV_MAX_ITER;
+  for (int it = 0; it < n_iter; ++it) {
+    ++iters;
+    eval_stages(c, 1, x0, z, F, Ak, Bk, F0);
+    /* column j of stage k's block is row k n + j of CasADi's column-major output */
+    for (int k = 0; k < WV_N; ++k)
+      for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) A[(k * n + i) * n + j] = Ak[(k * n + j) * n + i];
+        for (int j = 0; j < NU; ++j) B[(k * n + i) * NU + j] = Bk[(k * NU + j) * n + i];
+      }
+    for (int i = 0; i < WV_N * n; ++i) cdyn[i] = -F0[i];
+    for (int i = 0; i < n; ++i) {
+      double s = 0.0;
+      for (int j = 0; j < n; ++j) s += A[i * n + j] * x0[j];
+      cdyn[i] -= s;
+    }
+    if (!WV_STATIC_ROWS) {
+      for (int k = 0; k < WV_N; ++k) { xy[2 * k] = z[k * n]; xy[2 * k + 1] = z[k * n + 1]; }
+      soft_rows(xy, G, g);
+    }
+    row_bounds(cdyn, g, z_lo, z_hi, lo, hi);
+    /* Gauss-Newton model: residual rho, its Jacobian D = diag(d) */
+    residual(z, z_ref, ref[3], rho);
+    for (int i = 0; i < WV_NZ; ++i) d[i] = 1.0;
+    for (int k = 0; k < WV_N; ++k) {
+      int i = k * n + WV_YAW;
+      d[i] = cos((z[i] - ref[3]) / 2.0);
+    }
+    for (int p = 0; p < WV_NP; ++p) Px[p] = wv_P_base[p] * d[wv_P_rows[p]] * d[wv_P_cols[p]];
+    for (int i = 0; i < WV_NZ; ++i) tmp[i] = rho[i] - d[i] * z[i];
+    pfull_times(tmp, q);
+    for (int i = 0; i < WV_NZ; ++i) q[i] = d[i] * q[i] + q_extra[i];
+    matrix_values(A, B, G, Ax);
+    int qp_iters = 0;
+    int ok = qp_solve(c, q, lo, hi, Ax, Px, z, have_y ? y : NULL, z_new, y_new, &qp_iters);
+    c->qp_iterations += qp_iters;
+    memcpy(y, y_new, sizeof y);
+    have_y = 1;
+    if (!ok) {
+      c->has_cand = 0;
+      *iterations = iters;
+      *status = WIEVLE_STATUS_OK;
+      return 0;
+    }
+    if (WV_REAL_TIME) {   /* the full step, once */
+      memcpy(z, z_new, sizeof z);
+      break;
+    }
+    double ymax = 0.0;
+    for (int i = 0; i < WV_N * n; ++i) ymax = fmax(ymax, fabs(y[i]));
+    double mu = 1.1 * ymax + 1.0;
+    /* backtracking on the L1 merit function (nmpc.py, _line_search) */
+    double phi0 = merit(c, z, x0, z_ref, ref[3], q_extra, mu), alpha = 1.0;
+    int accepted = 0;
+    for (int h = 0; h < MAX_HALVINGS; ++h) {
+      for (int i = 0; i < WV_NZ; ++i) trial[i] = z[i] + alpha * (z_new[i] - z[i]);
+      if (merit(c, trial, x0, z_ref, ref[3], q_extra, mu) < phi0) { accepted = 1; break; }
+      alpha *= 0.5;
+    }
+    if (!accepted)
+      for (int i = 0; i < WV_NZ; ++i) trial[i] = z[i] + alpha * (z_new[i] - z[i]);
+    double du = 0.0, dx = 0.0;
+    for (int i = 0; i < U0; ++i) dx = fmax(dx, fabs(z_new[i] - z[i]));
+    for (int i = U0; i < S0; ++i) du = fmax(du, fabs(z_new[i] - z[i]));
+    memcpy(z, trial, sizeof z);
+    if (du < WV_TOL_THRUST && dx < WV_TOL_STATE) { converged = 1; break; }
+    if (now_ms() - tic > WV_ITERATE_BUDGET_MS) break;
+  }
+  memcpy(c->cand_z, z, sizeof z);
+  memcpy(c->cand_y, y, sizeof y);
+  c->has_cand = 1;
+  *iterations = iters;
+  *status = WV_REAL_TIME ? WIEVLE_STATUS_RT : (converged ? WIEVLE_STATUS_OK : WIEVLE_STATUS_MAXITER);
+  return 1;
+}
+
+static void commit(wievle_ctrl *c) {
+  memcpy(c->z, c->cand_z, sizeof c->z);
+  memcpy(c->y, c->cand_y, sizeof c->y);
+  c->has_y = 1;
+  c->fresh = 0;
+}
+
+static void discard(wievle_ctrl *c) {
+  /* keep the last accepted solution; the next call shifts it once more */
+  static double z[WV_NZ];
+  if (c->fresh) return;
+  shift_blocks(c->z, z);
+  memcpy(c->z, z, sizeof z);
+}
+
+static void reset_solver(wievle_ctrl *c, const double x0[12]) {
+  for (int k = 0; k < WV_N; ++k) {
+    for (int i = 0; i < WV_NX; ++i) c->z[k * WV_NX + i] = x0[wv_model_states[i]];
+    for (int j = 0; j < NU; ++j) c->z[U0 + k * NU + j] = c->hover[j];
+  }
+  for (int i = S0; i < WV_NZ; ++i) c->z[i] = 0.0;
+  c->has_y = 0;
+  c->fresh = 1;
+  c->has_cand = 0;
+}
+
+#else
+/* ------------------------------------------------------------------ linear MPC */
+/* controllers/linear_mpc.py, LinearMPC._solve: error state in the current-yaw frame,
+   e+ = Ad e + Bd u + Ed d_body, u = T - T_hover. */
+static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
+                 int *status) {
+  static double G[WV_N * WV_NS * 3], Gw[WV_N * WV_NS * 3], g[WV_N * WV_NS];
+  static double cdyn[WV_N * WV_NX], z_lo[WV_NZ], z_hi[WV_NZ], lo[WV_NROWS], hi[WV_NROWS];
+  static double q[WV_NZ], Ax[WV_NA], z_warm[WV_NZ], z_new[WV_NZ], y_new[WV_NROWS];
+  static double A[WV_N * 64], B[WV_N * 32];
+  double e0[8];
+  double psi4 = x[5], cs = cos(psi4), sn = sin(psi4);
+  double dx = x[0] - ref[0], dy = x[1] - ref[1];
+  e0[0] = cs * dx + sn * dy;
+  e0[1] = -sn * dx + cs * dy;
+  e0[2] = x[2] - ref[2];
+  e0[3] = atan2(sin(x[5] - ref[3]), cos(x[5] - ref[3]));
+  for (int i = 0; i < 4; ++i) e0[4 + i] = x[DOF4[4 + i]];
+  /* soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1] */
+  soft_rows(c->world_xy, Gw, g);
+  for (int r = 0; r < WV_N * WV_NS; ++r) {
+    const double *gw = Gw + 3 * r;
+    G[3 * r] = gw[0] * cs + gw[1] * sn;
+    G[3 * r + 1] = -gw[0] * sn + gw[1] * cs;
+    G[3 * r + 2] = gw[2];
+    g[r] -= gw[0] * ref[0] + gw[1] * ref[1] + gw[2] * ref[2];
+  }
+  double cd[8];
+  for (int i = 0; i < 8; ++i) {
+    double s = 0.0;
+    for (int j = 0; j < 4; ++j) s += wv_Ed[i * 4 + j] * c->d_body[j];
+    cd[i] = -s;
+  }
+  for (int k = 0; k < WV_N; ++k) memcpy(cdyn + 8 * k, cd, sizeof cd);
+  for (int i = 0; i < 8; ++i) {
+    double s = 0.0;
+    for (int j = 0; j < 8; ++j) s += wv_Ad[i * 8 + j] * e0[j];
+    cdyn[i] -= s;
+  }
+  double lo_t[NU], hi_t[NU];
+  thrust_bounds(c, lo_t, hi_t);
+  for (int i = 0; i < U0; ++i) { z_lo[i] = -INFINITY; z_hi[i] = INFINITY; }
+  for (int k = 0; k < WV_N; ++k)
+    for (int j = 0; j < NU; ++j) {
+      z_lo[U0 + k * NU + j] = lo_t[j] - wv_hover_nominal[j];
+      z_hi[U0 + k * NU + j] = hi_t[j] - wv_hover_nominal[j];
+    }
+  for (int i = S0; i < WV_NZ; ++i) { z_lo[i] = 0.0; z_hi[i] = INFINITY; }
+  row_bounds(cdyn, g, z_lo, z_hi, lo, hi);
+  if (WV_RATE_LIMIT_N > 0.0)
+    for (int j = 0; j < NU; ++j) {
+      double du_prev = c->t_prev[j] - wv_hover_nominal[j];
+      lo[WV_R_BOX + U0 + j] = fmax(lo[WV_R_BOX + U0 + j], du_prev - WV_RATE_LIMIT_N);
+      hi[WV_R_BOX + U0 + j] = fmin(hi[WV_R_BOX + U0 + j], du_prev + WV_RATE_LIMIT_N);
+    }
+  memset(q, 0, sizeof q);
+  for (int i = S0; i < WV_NZ; ++i) q[i] = WV_SLACK_L1;
+  for (int j = 0; j < NU; ++j) q[U0 + j] -= 2.0 * WV_RATE_WEIGHT * (c->t_prev[j] - wv_hover_nominal[j]);
+  for (int k = 0; k < WV_N; ++k)
+    for (int j = 0; j < NU; ++j)
+      q[U0 + k * NU + j] -= 2.0 * WV_EFFORT_WEIGHT * (c->effort_ref[j] - wv_hover_nominal[j]);
+  for (int k = 0; k < WV_N; ++k) {
+    memcpy(A + 64 * k, wv_Ad, sizeof(double) * 64);
+    memcpy(B + 32 * k, wv_Bd, sizeof(double) * 32);
+  }
+  matrix_values(A, B, G, Ax);
+  if (c->has_z) shift_blocks(c->z, z_warm);
+  int qp_iters = 0;
+  int ok = qp_solve(c, q, lo, hi, Ax, NULL, c->has_z ? z_warm : NULL,
+                    (c->has_z && c->has_y) ? c->y : NULL, z_new, y_new, &qp_iters);
+  c->qp_iterations = qp_iters;
+  *iterations = qp_iters;
+  *status = WIEVLE_STATUS_OK;
+  if (!ok) { c->has_cand = 0; return 0; }
+  memcpy(c->cand_z, z_new, sizeof z_new);
+  memcpy(c->cand_y, y_new, sizeof y_new);
+  for (int k = 0; k < WV_N; ++k) {   /* predicted earth positions: p_ref + R e */
+    double ex = z_new[k * 8], ey = z_new[k * 8 + 1];
+    c->cand_world[2 * k] = ref[0] + (ex * cs - ey * sn);
+    c->cand_world[2 * k + 1] = ref[1] + (ex * sn + ey * cs);
+  }
+  c->has_cand = 1;
+  return 1;
+}
+
+static void shift_world(double *w) {
+  memmove(w, w + 2, sizeof(double) * 2 * (WV_N - 1));
+}
+
+static void commit(wievle_ctrl *c) {
+  memcpy(c->z, c->cand_z, sizeof c->z);
+  memcpy(c->y, c->cand_y, sizeof c->y);
+  c->has_z = c->has_y = 1;
+  memcpy(c->world_xy, c->cand_world, sizeof c->world_xy);
+  shift_world(c->world_xy);
+}
+
+static void discard(wievle_ctrl *c) { shift_world(c->world_xy); }
+
+static void reset_solver(wievle_ctrl *c, const double x0[12]) {
+  c->has_z = c->has_y = c->has_cand = 0;
+  for (int k = 0; k < WV_N; ++k) { c->world_xy[2 * k] = x0[0]; c->world_xy[2 * k + 1] = x0[1]; }
+}
+#endif
+
+/* the plan's thrusts (linear MPC: u + T_hover) */
+static void plan_from_candidate(wievle_ctrl *c) {
+  for (int k = 0; k < WV_N; ++k)
+    for (int j = 0; j < NU; ++j)
+      c->plan[k * NU + j] = c->cand_z[U0 + k * NU + j] + (WV_LINEAR ? wv_hover_nominal[j] : 0.0);
+}
+
+/* ------------------------------------------------------------------ HorizonController */
+static void shift_or_hover(wievle_ctrl *c, int has_plan, int index, int shifted, int hover) {
+  if (has_plan && index + 1 < WV_N) {
+    if (!c->has_plan) memcpy(c->plan, c->before_plan, sizeof c->plan);
+    c->has_plan = 1;
+    c->plan_index = index + 1;
+    c->status = shifted;
+  } else {
+    c->has_plan = 0;
+    c->status = hover;
+  }
+}
+
+static void emit(wievle_ctrl *c, const double x_hat[12], double T[NU]) {
+  double lo[NU], hi[NU];
+  thrust_bounds(c, lo, hi);
+  const double *cmd = c->has_plan ? c->plan + c->plan_index * NU : c->hover;
+  for (int j = 0; j < NU; ++j) c->t_prev[j] = fmin(fmax(cmd[j], lo[j]), hi[j]);
+  observer_record(c, x_hat, c->t_prev);
+  memcpy(T, c->t_prev, sizeof(double) * NU);
+}
+
+wievle_ctrl *wievle_ctrl_new(void) {
+  if (g_instances > 0) return NULL;
+  wievle_ctrl *c = (wievle_ctrl *)calloc(1, sizeof(wievle_ctrl));
+  if (c == NULL) return NULL;
+  casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
+  casadi_int a, r, i, w;
+#if WV_OBSERVER
+  wv_obs_work(&a, &r, &i, &w);
+  if (a > sz_arg) sz_arg = a;
+  if (r > sz_res) sz_res = r;
+  if (i > sz_iw) sz_iw = i;
+  if (w > sz_w) sz_w = w;
+#endif
+#if !WV_LINEAR
+  wv_F_jac_work(&a, &r, &i, &w);
+  if (a > sz_arg) sz_arg = a;
+  if (r > sz_res) sz_res = r;
+  if (i > sz_iw) sz_iw = i;
+  if (w > sz_w) sz_w = w;
+  wv_F_val_work(&a, &r, &i, &w);
+  if (a > sz_arg) sz_arg = a;
+  if (r > sz_res) sz_res = r;
+  if (i > sz_iw) sz_iw = i;
+  if (w > sz_w) sz_w = w;
+#endif
+  (void)a; (void)r; (void)i; (void)w;
+  c->arg = (const double **)calloc((size_t)sz_arg + 1, sizeof(double *));
+  c->res = (double **)calloc((size_t)sz_res + 1, sizeof(double *));
+  c->iw = (casadi_int *)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
+  c->w = (double *)calloc((size_t)sz_w + 1, sizeof(double));
+  if (!c->arg || !c->res || !c->iw || !c->w) { wievle_ctrl_free(c); return NULL; }
+  memcpy(c->Ax_last, wv_Ax_setup, sizeof c->Ax_last);
+  memcpy(c->Px_last, wv_Px_setup, sizeof c->Px_last);
+  ++g_instances;
+  for (int j = 0; j < NU; ++j) c->health[j] = 1.0;
+  memcpy(c->hover, wv_hover_nominal, sizeof c->hover);
+  double x0[12] = {0.0, 0.0, WV_HOVER_DEPTH, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  wievle_ctrl_reset(c, x0);
+  return c;
+}
+
+void wievle_ctrl_free(wievle_ctrl *c) {
+  if (c == NULL) return;
+  if (c->arg && c->res && c->iw && c->w) --g_instances;
+  free(c->arg); free(c->res); free(c->iw); free(c->w);
+  free(c);
+}
+
+int wievle_ctrl_horizon(void) { return WV_N; }
+
+void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]) {
+  c->has_plan = 0;
+  c->plan_index = 0;
+  c->calls = 0;
+  memcpy(c->t_prev, c->hover, sizeof c->t_prev);
+  c->status = WIEVLE_STATUS_OK;
+  c->iterations = c->qp_iterations = 0;
+  c->solve_ms = 0.0;
+  memset(c->d_hat, 0, sizeof c->d_hat);
+  c->obs_has_prev = 0;
+  memset(c->d_body, 0, sizeof c->d_body);
+  memcpy(c->effort_ref, c->hover, sizeof c->effort_ref);
+  c->before_has_plan = 0;
+  c->before_index = 0;
+  memcpy(c->before_x, x0, sizeof c->before_x);
+  /* a run starts from a cold solver, whatever the previous run left in it */
+  osqp_cold_start(&wv_solver);
+  reset_solver(c, x0);
+}
+
+int wievle_ctrl_set_health(wievle_ctrl *c, const double health[4]) {
+  if (!all_finite(health, NU)) return WIEVLE_CTRL_BAD_HEALTH;
+  double lo[NU], hi[NU];
+  for (int j = 0; j < NU; ++j) c->health[j] = clip(health[j], 0.0, 1.0);
+  thrust_bounds(c, lo, hi);
+  for (int j = 0; j < NU; ++j) c->hover[j] = clip(wv_hover_nominal[j], lo[j], hi[j]);
+  return 0;
+}
+
+int wievle_ctrl_step(wievle_ctrl *c, double t, const double x[12], const double ref[4],
+                     double T[4]) {
+  return wievle_ctrl_step_ex(c, t, x, ref, 0, T);
+}
+
+int wievle_ctrl_step_ex(wievle_ctrl *c, double t, const double x[12], const double ref_in[4],
+                        int force_fail, double T[4]) {
+  double lo[NU], hi[NU];
+  thrust_bounds(c, lo, hi);
+  int bad = 0;
+  if (!isfinite(t) || !all_finite(x, 12)) bad = WIEVLE_CTRL_BAD_STATE;
+  else if (!all_finite(ref_in, 4) || fabs(ref_in[3]) > TWO_PI) bad = WIEVLE_CTRL_BAD_REFERENCE;
+  if (bad) {
+    for (int j = 0; j < NU; ++j) T[j] = clip(c->hover[j], lo[j], hi[j]);
+    c->status = WIEVLE_STATUS_BAD_INPUT;
+    return bad;
+  }
+  double tic = now_ms();
+  double ref[4];
+  memcpy(ref, ref_in, sizeof ref);
+  /* offset-free: the disturbance estimate enters the prediction, and the effort cost is
+     centred on the thrust that cancels it (controllers/disturbance.py) */
+  observer_update(c, x);
+  double cs = cos(x[5]), sn = sin(x[5]);
+  c->d_body[0] = cs * c->d_hat[0] + sn * c->d_hat[1];
+  c->d_body[1] = -sn * c->d_hat[0] + cs * c->d_hat[1];
+  c->d_body[2] = c->d_hat[2];
+  c->d_body[3] = c->d_hat[3];
+  for (int j = 0; j < NU; ++j) {
+    double s = 0.0;
+    for (int k = 0; k < 4; ++k) s += wv_B4inv[j * 4 + k] * c->d_body[k];
+    c->effort_ref[j] = fmin(fmax(wv_hover_nominal[j] - s, lo[j]), hi[j]);
+  }
+  /* bring a far target within position_cap_m: full authority with the depth held */
+  double off[3] = {ref[0] - x[0], ref[1] - x[1], ref[2] - x[2]};
+  double dist = sqrt(off[0] * off[0] + off[1] * off[1] + off[2] * off[2]);
+  if (dist > WV_POSITION_CAP)
+    for (int j = 0; j < 3; ++j) ref[j] = x[j] + off[j] * (WV_POSITION_CAP / dist);
+  int status = WIEVLE_STATUS_OK;
+  int solved = solve(c, x, ref, &c->iterations, &status);
+  c->solve_ms = now_ms() - tic;
+  c->before_has_plan = c->has_plan;
+  c->before_index = c->plan_index;
+  if (c->has_plan) memcpy(c->before_plan, c->plan, sizeof c->plan);
+  memcpy(c->before_x, x, sizeof c->before_x);
+  int failed = !solved || (WV_BUDGET_MS > 0.0 && c->solve_ms > WV_BUDGET_MS) || force_fail;
+  ++c->calls;
+  if (!failed) {
+    commit(c);
+    plan_from_candidate(c);
+    c->has_plan = 1;
+    c->plan_index = 0;
+    c->status = status;
+  } else {
+    discard(c);
+    shift_or_hover(c, c->before_has_plan, c->before_index, WIEVLE_STATUS_FALLBACK_SHIFTED,
+                   WIEVLE_STATUS_FALLBACK_HOVER);
+  }
+  emit(c, x, T);
+  return failed ? WIEVLE_CTRL_FALLBACK : WIEVLE_CTRL_SOLVED;
+}
+
+void wievle_ctrl_overrun(wievle_ctrl *c, double T[4]) {
+  c->has_plan = 0;   /* the plan of the late solve never acted */
+  shift_or_hover(c, c->before_has_plan, c->before_index, WIEVLE_STATUS_OVERRUN_SHIFTED,
+                 WIEVLE_STATUS_OVERRUN_HOVER);
+  emit(c, c->before_x, T);
+}
+
+void wievle_ctrl_info(const wievle_ctrl *c, int *status, int *iterations, int *qp_iterations,
+                      double *solve_ms) {
+  *status = c->status;
+  *iterations = c->iterations;
+  *qp_iterations = c->qp_iterations;
+  *solve_ms = c->solve_ms;
+}
+
+int wievle_ctrl_plan(const wievle_ctrl *c, double *plan, int *index) {
+  if (!c->has_plan) return 0;
+  memcpy(plan, c->plan, sizeof c->plan);
+  *index = c->plan_index;
+  return 1;
+}
+
+void wievle_ctrl_disturbance(const wievle_ctrl *c, double d[4]) {
+  memcpy(d, c->d_hat, sizeof c->d_hat);
+}

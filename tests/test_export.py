@@ -1,0 +1,165 @@
+"""``wievle export``: the C project builds alone and computes the Python controller's thrusts.
+
+The oracle is the Python controller in a closed-loop run of the harness: the states and
+references it was called with are fed, line by line, to the exported example program
+built with ``make`` in a temporary directory, and every thrust must agree to 1e-6 N,
+through injected solver failures (fallback steps) and with a dead thruster.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.horizon import HorizonController
+from controllers.native import MODEL_CFLAGS, library_path, object_path
+from wievle_ocp.export import ExportRequest, build_controller, export
+from wievle_ocp.scenario import load_scenario
+from wievle_ocp.simulate import simulate
+
+pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+
+TOL_N = 1e-6
+FAILED_CALLS = {25, 26, 27}   # a fallback-shifted streak in the middle of the approach
+DEAD = np.array([1.0, 1.0, 1.0, 0.0])
+
+
+class Recorder:
+    """Passes the harness's calls to a controller and keeps (t, x_hat, reference, thrust)."""
+
+    def __init__(self, inner: HorizonController) -> None:
+        self.inner = inner
+        self.name, self.dt = inner.name, inner.dt
+        self.lines: list[np.ndarray] = []
+        self.thrust: list[np.ndarray] = []
+        self.statuses: list[str] = []
+
+    def reset(self, x0: np.ndarray) -> None:
+        self.inner.reset(x0)
+
+    def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        thrust = self.inner.step(t, x_hat, reference)
+        self.lines.append(np.r_[t, x_hat, reference])
+        self.thrust.append(thrust)
+        self.statuses.append(self.inner.last_status)
+        return thrust
+
+
+def build(request: ExportRequest, folder: Path, full: bool) -> Path:
+    """Export and ``make``; unless ``full``, the shooting map's object (the slow one, the
+    same text, flags and compiler) is taken from the library build's cache."""
+    export(request, folder)
+    if not full:
+        cached = object_path(folder / "wv_model.c", [], MODEL_CFLAGS)
+        if cached.is_file():
+            shutil.copyfile(cached, folder / "wv_model.o")
+            (folder / "wv_model.o").touch()
+    subprocess.run(["make", "-j2", "-C", str(folder)], check=True, capture_output=True)
+    return folder / "wievle_ctrl_example"
+
+
+def run_example(program: Path, lines: np.ndarray, *args: str) -> np.ndarray:
+    text = "\n".join(" ".join(repr(float(v)) for v in row) for row in lines) + "\n"
+    done = subprocess.run([str(program), *args], input=text, capture_output=True, text=True,
+                          check=True)
+    return np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
+
+
+def fly(request: ExportRequest, health: np.ndarray | None = None) -> Recorder:
+    """The Python controller of the export in the request's scenario (injected failures)."""
+    ctrl = build_controller(request)
+    if health is not None:
+        ctrl.set_health(health)
+    ctrl.inject_failures(FAILED_CALLS)
+    recorder = Recorder(ctrl)
+    simulate(load_scenario(request.scenario), recorder)
+    return recorder
+
+
+CASES = [(c, s) for s in ("pose-fig35", "mpc-corridor")
+         for c in ("nmpc-rt", "nmpc", "mpc-linear", "nmpc-6dof-rt")]
+
+
+@pytest.mark.parametrize(("controller", "scenario"), CASES)
+def test_the_export_returns_the_python_controllers_thrusts(controller, scenario, tmp_path):
+    request = ExportRequest(controller, scenario=scenario)
+    program = build(request, tmp_path / "export",
+                    full=(controller, scenario) == ("nmpc-rt", "pose-fig35"))
+    recorder = fly(request)
+    out = run_example(program, np.array(recorder.lines), "--fail",
+                      ",".join(map(str, sorted(FAILED_CALLS))))
+    python = np.array(recorder.thrust)
+    assert out.shape == (len(python), 5)
+    status = out[:, 0].astype(int)
+    # the same steps fell back in both: the injected failures and any failed QP
+    python_fallback = np.array([s.startswith("fallback") for s in recorder.statuses])
+    np.testing.assert_array_equal(status == 1, python_fallback)
+    assert FAILED_CALLS <= set(np.flatnonzero(python_fallback))
+    np.testing.assert_allclose(out[:, 1:], python, rtol=0.0, atol=TOL_N)
+
+
+@pytest.mark.parametrize("controller", ["nmpc-rt", "mpc-linear"])
+def test_the_export_with_a_dead_thruster(controller, tmp_path):
+    request = ExportRequest(controller, scenario="pose-fig35")
+    program = build(request, tmp_path / "export", full=False)
+    recorder = fly(request, health=DEAD)
+    out = run_example(program, np.array(recorder.lines), "--health", *map(str, DEAD),
+                      "--fail", ",".join(map(str, sorted(FAILED_CALLS))))
+    python = np.array(recorder.thrust)
+    np.testing.assert_allclose(out[:, 1:], python, rtol=0.0, atol=TOL_N)
+    assert np.all(out[:, 4] == 0.0)          # the dead thruster is never asked for thrust
+
+
+def test_bad_input_is_refused_and_leaves_the_controller_usable(tmp_path):
+    request = ExportRequest("nmpc-rt", scenario="pose-fig35")
+    program = build(request, tmp_path / "export", full=False)
+    lines = np.array(fly(request).lines[:40])
+    bad_state, bad_yaw = lines[10].copy(), lines[20].copy()
+    bad_state[5] = np.nan                    # theta
+    bad_yaw[16] = 90.0                       # a yaw reference in degrees
+    with_bad = np.insert(lines, [10, 20], [bad_state, bad_yaw], axis=0)
+    out_bad = run_example(program, with_bad)
+    out_good = run_example(program, lines)
+    assert out_bad[10, 0] == -1 and out_bad[21, 0] == -2
+    # the refused lines changed nothing: every other output is the run without them
+    np.testing.assert_array_equal(np.delete(out_bad, [10, 21], axis=0), out_good)
+    # what they answered is the hover trim, inside the bounds
+    np.testing.assert_allclose(out_bad[10, 1:], out_bad[21, 1:])
+
+
+def test_a_fresh_process_reuses_the_compiled_library(tmp_path):
+    """The second construction, in another process, loads the cached library: the cache's
+    files (and their modification times) are exactly those the first one left."""
+    code = ("from dataclasses import replace\n"
+            "from controllers.linear_mpc import LinearMPC\n"
+            "from controllers.mpc_config import load_mpc_config\n"
+            "from models.params import load_params\n"
+            "p = load_params('physical')\n"
+            "c = LinearMPC(p, replace(load_mpc_config('physical'), horizon=7))\n"
+            "print(c._native.library)\n")
+    env = {"WIEVLE_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin",
+           "HOME": str(tmp_path)}
+
+    def construct() -> tuple[str, dict[str, int]]:
+        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, check=True)
+        files = {str(p.relative_to(tmp_path)): p.stat().st_mtime_ns
+                 for p in (tmp_path / "cache").rglob("*") if p.is_file()}
+        return done.stdout.strip(), files
+
+    first_library, first_files = construct()
+    second_library, second_files = construct()
+    assert second_library == first_library
+    assert Path(first_library).name in {Path(f).name for f in first_files}
+    assert second_files == first_files
+
+
+def test_the_library_key_follows_the_problem():
+    a = build_controller(ExportRequest("mpc-linear", scenario="pose-fig35"))
+    b = build_controller(ExportRequest("mpc-linear", scenario="mpc-corridor"))
+    assert library_path(a.problem) != library_path(b.problem)   # walls: another QP

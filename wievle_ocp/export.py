@@ -1,0 +1,317 @@
+"""``wievle export``: an MPC as a self-contained C project for the vehicle's computer.
+
+The directory holds the sources the Python controller compiles and calls
+(:mod:`controllers.native`: the step, its constants, the generated shooting map and
+observer, OSQP's embedded solver), one public header (``wievle_ctrl.h``), a Makefile, an
+example program and a README with the API. It builds with a C compiler and ``make``
+alone: no Python, no CasADi at run time.
+
+``wievle_ctrl_example`` reads lines of 17 numbers, ``t x y z phi theta psi u v w p q r
+ref_x ref_y ref_z ref_yaw`` (the first 17 columns of ``timeseries.csv``, yaw in radians;
+commas or spaces; a header line is skipped), resets the controller on the first state,
+calls the step for each line and prints ``status T1 T2 T3 T4``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from controllers import TuningFiles, make_controller
+from controllers.horizon import HorizonController
+from controllers.native import (
+    CFLAGS,
+    MODEL_CFLAGS,
+    NativeBuildError,
+    NativeProblem,
+    cache_key,
+    write_sources,
+)
+from models.environment import Environment
+from models.params import load_params
+from models.validation import InputError
+from wievle_ocp.results import atomic_directory
+from wievle_ocp.scenario import load_scenario
+
+#: Controllers that export (every MPC; the PID cascades and the LQR have no C step).
+EXPORTABLE = ("nmpc", "nmpc-rt", "nmpc-6dof", "nmpc-6dof-rt", "mpc-linear")
+
+
+class ExportError(InputError):
+    """A controller that cannot be exported."""
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    """What to export.
+
+    Attributes
+    ----------
+    controller : str
+        One of :data:`EXPORTABLE`.
+    preset : str or None
+        Vehicle preset name or parameter TOML (default: the scenario's, else ``physical``).
+    scenario : str or None
+        Built-in scenario name or TOML: its preset, ``[constraints]`` and ``[controller]``
+        model and tuning files.
+    """
+
+    controller: str
+    preset: str | None = None
+    scenario: str | None = None
+
+
+def build_controller(request: ExportRequest) -> HorizonController:
+    """The Python controller the export is the C of (as ``wievle sim`` would build it)."""
+    if request.controller not in EXPORTABLE:
+        raise ExportError(f"controller: {request.controller!r} has no C step; exportable: "
+                          f"{', '.join(EXPORTABLE)}")
+    if request.scenario is None:
+        params = load_params(request.preset or "physical")
+        ctrl = make_controller(request.controller, params, "pose", 0.1, Environment())
+    else:
+        scenario = load_scenario(request.scenario)
+        if request.preset is not None:
+            scenario = scenario.with_preset(request.preset)
+        params = scenario.controller_params() if scenario.mismatched \
+            else scenario.vehicle_params()
+        ctrl = make_controller(request.controller, params, "pose", 1.0 / scenario.controller_hz,
+                               scenario.environment,
+                               TuningFiles(scenario.controller_mpc, scenario.controller_gains))
+    assert isinstance(ctrl, HorizonController)
+    return ctrl
+
+
+def export(request: ExportRequest, out: Path) -> HorizonController:
+    """Write the C project of the requested controller into ``out`` (whole or not at all).
+
+    Returns the Python controller it was generated from.
+    """
+    ctrl = build_controller(request)
+    problem = ctrl.problem
+    with atomic_directory(out) as staging:
+        write_sources(problem, staging)
+        (staging / "wievle_ctrl_example.c").write_text(EXAMPLE_C)
+        (staging / "Makefile").write_text(_makefile())
+        (staging / "README.md").write_text(_readme(ctrl, request, problem))
+        (staging / "controller.json").write_text(json.dumps(_summary(ctrl, request, problem),
+                                                            indent=2) + "\n")
+    return ctrl
+
+
+def _summary(ctrl: HorizonController, request: ExportRequest, problem: NativeProblem
+             ) -> dict[str, object]:
+    cfg = ctrl.config
+    env = getattr(ctrl, "env", Environment())
+    return {"controller": ctrl.name, "vehicle": ctrl.params.name, "scenario": request.scenario,
+            "horizon": cfg.horizon, "dt_s": cfg.dt_s, "dof": getattr(ctrl, "dof", 4),
+            "thrust_limits_n": [ctrl.params.thrusters.t_rev_n, ctrl.params.thrusters.t_fwd_n],
+            "depth_min_m": problem.defines["WV_DEPTH_MIN"], "depth_max_m": env.depth_max_m,
+            "walls": len(env.walls), "blocks": len(env.boxes),
+            "disturbance_time_s": cfg.disturbance_time_s,
+            "time_budget_ms": cfg.time_budget_ms, "cache_key": cache_key(problem)}
+
+
+def _makefile() -> str:
+    cflags = " ".join(CFLAGS)
+    model_flags = " ".join(MODEL_CFLAGS)
+    return f"""# Builds libwievle_ctrl.a and the example program (generated by wievle export).
+# The flags are those of the simulation's build: no -ffast-math, no -march, no FMA
+# contraction (-std=c99), so the vehicle computes what the simulation computed.
+CC ?= cc
+CFLAGS ?= {cflags}
+MODEL_CFLAGS ?= {model_flags}
+INCLUDES = -I. -Iosqp/inc/public -Iosqp/inc/private -Iosqp
+OSQP_SRC = $(wildcard osqp/src/*.c) $(wildcard osqp/*workspace.c)
+OBJ = wievle_ctrl.o wv_data.o wv_model.o $(OSQP_SRC:.c=.o)
+
+all: libwievle_ctrl.a wievle_ctrl_example
+
+wv_model.o: wv_model.c
+\t$(CC) $(MODEL_CFLAGS) $(INCLUDES) -c $< -o $@
+
+%.o: %.c
+\t$(CC) $(CFLAGS) $(INCLUDES) -c $< -o $@
+
+libwievle_ctrl.a: $(OBJ)
+\tar rcs $@ $^
+
+wievle_ctrl_example: wievle_ctrl_example.o libwievle_ctrl.a
+\t$(CC) -o $@ $^ -lm
+
+clean:
+\trm -f $(OBJ) wievle_ctrl_example.o libwievle_ctrl.a wievle_ctrl_example
+
+.PHONY: all clean
+"""
+
+
+def _readme(ctrl: HorizonController, request: ExportRequest, problem: NativeProblem) -> str:
+    s = _summary(ctrl, request, problem)
+    walls = (f"{s['walls']} wall(s), {s['blocks']} block(s)" if s["walls"] or s["blocks"]
+             else "no walls")
+    source = f"scenario `{request.scenario}`" if request.scenario else "no scenario"
+    return f"""# `{ctrl.name}` for the `{ctrl.params.name}` vehicle, as C
+
+Exported by `wievle export {ctrl.name}` (wievle-ocp) from {source}. The Python controller
+of wievle-ocp calls these same sources (compiled library `wvctrl_{s['cache_key']}.so`),
+so a simulation and this build compute the same thrusts.
+
+What it is: {ctrl.name}, horizon {s['horizon']} steps of {s['dt_s']} s ({s['dof']}-DOF
+prediction), thrust per thruster in [{s['thrust_limits_n'][0]:g}, {s['thrust_limits_n'][1]:g}] N
+x health, depth >= {s['depth_min_m']:g} m (soft), {walls}, disturbance observer time constant
+{s['disturbance_time_s']:g} s (0: off), time budget {s['time_budget_ms']:g} ms (0: none).
+
+## Build
+
+    make            # libwievle_ctrl.a and wievle_ctrl_example; CC=... to cross-compile
+
+Needs a C99 compiler and `make`; nothing else (OSQP's embedded solver is in `osqp/`).
+
+## API (`wievle_ctrl.h`)
+
+```c
+wievle_ctrl *wievle_ctrl_new(void);        /* NULL if one exists already (static QP workspace) */
+void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]);
+int  wievle_ctrl_set_health(wievle_ctrl *c, const double health[4]);
+int  wievle_ctrl_step(wievle_ctrl *c, double t, const double x[12], const double ref[4],
+                      double T[4]);
+void wievle_ctrl_free(wievle_ctrl *c);
+```
+
+- `x`: the 6-DOF state estimate `[x y z phi theta psi u v w p q r]` (NED position [m],
+  Euler angles [rad], body velocities [m/s, rad/s]); `ref`: `[x, y, z, yaw]` (m, rad);
+  `T`: the four thrusts [N] to hand to the output layer (newtons -> ESC PWM).
+- Call `wievle_ctrl_step` every {s['dt_s']} s. It returns 0 on a solved step, 1 on a
+  fallback (the previous plan shifted by one step, or the hover trim once it is used
+  up), and a negative code on bad input (-1 NaN/infinite state or time, -2 NaN reference
+  or |yaw| > 2 pi: degrees passed as radians?): then `T` is the hover trim within the
+  bounds and the controller's state is unchanged, so the next good call carries on.
+- `wievle_ctrl_set_health`: thruster health 0..1; the bounds become [T_REV, T_FWD] x health
+  (a dead thruster: 0).
+- `wievle_ctrl_overrun`, `wievle_ctrl_info`, `wievle_ctrl_plan`, `wievle_ctrl_disturbance`
+  (see the header) give a missed-deadline answer, the status, the plan and the
+  disturbance estimate.
+
+## Example
+
+    ./wievle_ctrl_example < timeseries.csv          # status T1 T2 T3 T4 per line
+    ./wievle_ctrl_example --health 1 1 1 0 < states.txt
+
+## Deploying on a companion computer
+
+Build on (or cross-compile for) the board, link `libwievle_ctrl.a` into the program that
+reads the navigation estimate and writes the thrusts, and call the step at the rate above
+from one thread (the state lives in the struct and the static OSQP workspace: one
+controller per process). Measure the step on the board first (`wievle bench mpc` numbers
+are for the development machine; docs/compute.md gives the slowdown to expect) and set
+`time_budget_ms` in the MPC settings below the period if a late solve must fall back.
+"""
+
+
+EXAMPLE_C = r"""/* wievle_ctrl_example: lines of 17 numbers on stdin
+ *   t x y z phi theta psi u v w p q r ref_x ref_y ref_z ref_yaw
+ * (commas or spaces; a first line that does not start with a number is a header) ->
+ * one line "status T1 T2 T3 T4" per input line on stdout.
+ *
+ * Options: --health h1 h2 h3 h4   thruster health before the first step
+ *          --fail K1,K2,...       treat the solves of these input lines (0-based) as failed
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "wievle_ctrl.h"
+
+static int parse_line(char *line, double v[17]) {
+  char *p = line;
+  for (int i = 0; i < 17; ++i) {
+    while (*p == ' ' || *p == ',' || *p == '\t') ++p;
+    char *end;
+    v[i] = strtod(p, &end);
+    if (end == p) return 0;
+    p = end;
+  }
+  return 1;
+}
+
+static int in_list(const char *list, long k) {
+  if (list == NULL) return 0;
+  const char *p = list;
+  while (*p) {
+    char *end;
+    long v = strtol(p, &end, 10);
+    if (end == p) return 0;
+    if (v == k) return 1;
+    p = (*end == ',') ? end + 1 : end;
+  }
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  double health[4] = {1.0, 1.0, 1.0, 1.0};
+  int set_health = 0;
+  const char *fail = NULL;
+  for (int i = 1; i < argc; ++i) {
+    if (strcmp(argv[i], "--health") == 0 && i + 4 < argc) {
+      for (int j = 0; j < 4; ++j) health[j] = atof(argv[++i]);
+      set_health = 1;
+    } else if (strcmp(argv[i], "--fail") == 0 && i + 1 < argc) {
+      fail = argv[++i];
+    } else {
+      fprintf(stderr, "usage: %s [--health h1 h2 h3 h4] [--fail K1,K2,...] < lines\n", argv[0]);
+      return 2;
+    }
+  }
+  wievle_ctrl *c = wievle_ctrl_new();
+  if (c == NULL) { fprintf(stderr, "wievle_ctrl_new failed\n"); return 1; }
+  if (set_health && wievle_ctrl_set_health(c, health) != 0) {
+    fprintf(stderr, "--health: not finite\n");
+    return 2;
+  }
+  char line[4096];
+  long k = 0, lineno = 0;
+  while (fgets(line, sizeof line, stdin)) {
+    ++lineno;
+    double v[17], T[4];
+    if (!parse_line(line, v)) {
+      if (k == 0 && lineno == 1) continue;   /* a header */
+      fprintf(stderr, "line %ld: expected 17 numbers\n", lineno);
+      return 2;
+    }
+    if (k == 0) wievle_ctrl_reset(c, v + 1);
+    int status = wievle_ctrl_step_ex(c, v[0], v + 1, v + 13, in_list(fail, k), T);
+    printf("%d %.17g %.17g %.17g %.17g\n", status, T[0], T[1], T[2], T[3]);
+    ++k;
+  }
+  wievle_ctrl_free(c);
+  return 0;
+}
+"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``wievle export`` on the CLI's subparsers."""
+    p = sub.add_parser("export", help="write an MPC as a self-contained C project")
+    p.add_argument("controller", choices=EXPORTABLE, help="the MPC to export")
+    p.add_argument("--preset", help="vehicle preset name or parameter TOML (default: the "
+                   "scenario's, else physical)")
+    p.add_argument("--scenario", help="built-in scenario name or TOML: preset, [constraints] "
+                   "and [controller] tuning")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    try:
+        ctrl = export(ExportRequest(args.controller, args.preset, args.scenario),
+                      Path(args.out))
+    except NativeBuildError as exc:
+        print(f"wievle export: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}/: {ctrl.name} for the {ctrl.params.name!r} vehicle "
+          f"(horizon {ctrl.config.horizon}, dt {ctrl.dt} s); build with `make -C {args.out}`")
+    return 0
