@@ -393,7 +393,7 @@ def optimise(settings: ExciteSettings, pool: Pool, jobs: int | None = None
             out.append(row["objective"])
         return np.array(out)
 
-    differential_evolution(lambda x: batch(x), bounds, maxiter=settings.generations,
+    differential_evolution(batch, bounds, maxiter=settings.generations,
                            init=init, integrality=integrality, rng=rng, polish=False,
                            vectorized=True, updating="deferred", tol=0.0)
     best = min(history, key=lambda r: r["objective"])
@@ -447,6 +447,8 @@ def run(args: argparse.Namespace) -> int:
                           f"{args.generations}")
     if not 0.0 < args.thrust_fraction <= 1.0:
         raise ExciteError(f"--thrust-fraction: must be within (0, 1], got {args.thrust_fraction}")
+    if args.margin < 0.0:
+        raise ExciteError(f"--margin: must be >= 0 m, got {args.margin}")
     if args.depth[0] < 0.0 or args.depth[0] >= args.depth[1]:
         raise ExciteError(f"--depth: need 0 <= min < max, got {args.depth}")
     settings = ExciteSettings(preset=preset, fit=names, duration_s=args.duration, axes=axes,

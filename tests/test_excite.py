@@ -27,7 +27,7 @@ SMALL = ["--population", "5", "--generations", "1", "--seed", "3"]
 @pytest.fixture(scope="module")
 def design(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("excite") / "design"
-    assert main(["excite", "--preset", "physical", "--fit", *FIT, "--duration", "25",
+    assert main(["excite", "--preset", "physical", "--fit", *FIT, "--duration", "20",
                  *POOL, *SMALL, "--out", str(out)]) == 0
     return out
 
@@ -86,11 +86,14 @@ def test_expected_ci_file(design: Path, capsys: pytest.CaptureFixture) -> None:
                                               if r["objective"] < 1e6)
 
 
-def test_same_seed_same_design(design: Path, tmp_path: Path) -> None:
-    again = tmp_path / "again"
-    assert main(["excite", "--preset", "physical", "--fit", *FIT, "--duration", "25",
-                 *POOL, *SMALL, "--jobs", "1", "--out", str(again)]) == 0
-    assert (again / "excitation.toml").read_text() == (design / "excitation.toml").read_text()
+def test_same_seed_same_design(tmp_path: Path) -> None:
+    """The same seed gives the same experiment in one process and on a pool of two."""
+    argv = ["excite", "--preset", "physical", "--fit", *FIT, "--duration", "12", *POOL,
+            "--population", "5", "--generations", "0", "--seed", "7"]
+    assert main([*argv, "--jobs", "1", "--out", str(tmp_path / "a")]) == 0
+    assert main([*argv, "--jobs", "2", "--out", str(tmp_path / "b")]) == 0
+    a, b = ((tmp_path / d / "excitation.toml").read_text() for d in "ab")
+    assert a == b
 
 
 @pytest.mark.parametrize(("f_max", "top"), [(0.6, 0.6), (0.3, 17 / 40.0)])

@@ -13,6 +13,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from controllers.cascade import load_pid_gains
@@ -56,7 +57,14 @@ def test_tuned_no_worse_on_validation(tuned: Path) -> None:
         100 * (v["shipped_cost"] - v["tuned_cost"]) / v["shipped_cost"])
     assert f"{v['improvement_pct']:.3g} % lower" in (tuned / "report.md").read_text() \
         or v["kept"] == "shipped"
-    assert rep["history"][0]["values"] == rep["shipped_values"]   # shipped is candidate 0
+    # candidate 0 is the shipped file (controllers/gains/physical.toml), knob by knob
+    shipped = tomllib.loads((Path(__file__).parents[1] / "controllers" / "gains"
+                             / "physical.toml").read_text())
+    for knob in tuning_space("pid", "physical").knobs:
+        value = shipped
+        for key in knob.entries[0]:
+            value = value[key]
+        assert rep["history"][0]["values"][knob.name] == value, knob.name
     assert rep["tuning"]["best_cost"] <= rep["tuning"]["shipped_cost"]
     assert len(rep["history"]) == rep["candidates"] == 10
     assert (tuned / "history.png").stat().st_size > 5_000
@@ -133,3 +141,38 @@ def test_bad_requests_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) ->
         for w in words:
             assert w in err, err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("controller", ["lqr", "mpc-linear", "nmpc-rt"])
+def test_mpc_file_of_a_candidate(controller: str, tmp_path: Path) -> None:
+    """The mpc.toml of a candidate at the far corner of every range loads with the MPCs'
+    own loader, has every key of the shipped file, the tuned ones changed by the knob and
+    the rest as shipped."""
+    from controllers.mpc_config import load_mpc_config
+
+    space = tuning_space(controller, "physical")
+    shipped = load_mpc_config("physical")
+    corner = np.array([k.high for k in space.knobs])
+    path = tmp_path / "mpc.toml"
+    path.write_text(space.text(corner, "test"))
+    tuned = load_mpc_config(str(path))
+    assert tuned.q_yaw == pytest.approx(shipped.q_yaw * 10.0)
+    assert tuned.q_position[0] == tuned.q_position[1] == pytest.approx(
+        shipped.q_position[0] * 10.0)
+    assert tuned.slack_l1 == shipped.slack_l1 and tuned.dt_s == shipped.dt_s
+    if controller == "lqr":
+        assert tuned.horizon == shipped.horizon and tuned.r_rate == shipped.r_rate
+    else:
+        assert tuned.horizon == 2 * shipped.horizon and tuned.r_rate == pytest.approx(0.01)
+    assert tomllib.loads(path.read_text()).keys() == space.shipped.keys()
+
+
+def test_shared_penalties_taken_out_of_both() -> None:
+    """A wall both tunings touch is removed from both; one only the shipped touches is
+    kept (it is a difference between them)."""
+    from tuning.command import without_shared_penalties
+
+    both = ({"total": 1008.0, "wall": 1000.0}, {"total": 1006.0, "wall": 1000.0})
+    one = ({"total": 1010.0, "wall": 1000.0}, {"total": 4.0, "wall": 0.0})
+    assert without_shared_penalties([both, one]) == {"shipped": (8.0 + 1010.0) / 2,
+                                                     "candidate": (6.0 + 4.0) / 2}

@@ -168,6 +168,18 @@ def report_md(rep: dict[str, Any]) -> str:
         lines.append(f"The best candidate costs {v['candidate_cost']:.4g} on validation "
                      f"against the shipped {v['shipped_cost']:.4g}: it does not carry over, "
                      "so the file written is the shipped tuning (improvement 0 %).")
+    for term, what in (("wall", "touch a wall"), ("unstable", "go unstable")):
+        both = [n for n, c in v["scenarios"].items()
+                if c["shipped"].get(term, 0.0) > 0.0 and c["candidate"].get(term, 0.0) > 0.0]
+        if both:
+            lines += ["", f"Both tunings {what} in {', '.join(both)}: that hard penalty "
+                      "is in both totals."]
+    shared = v["without_shared_penalties"]
+    if shared["shipped"] != v["shipped_cost"]:
+        lines += ["", f"Without the hard penalties both carry, the best candidate costs "
+                  f"{shared['candidate']:.4g} against the shipped {shared['shipped']:.4g} "
+                  f"({100 * (shared['shipped'] - shared['candidate']) / shared['shipped']:.3g} "
+                  "% lower)."]
     terms = [k for k in rep["validation"]["scenarios"][rep["validation_set"][0]]["shipped"]
              if k != "total"]
     lines += ["", "| scenario | tuning | total | " + " | ".join(terms) + " |",
@@ -186,13 +198,29 @@ def report_md(rep: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def without_shared_penalties(pairs: list[tuple[dict[str, float], dict[str, float]]]
+                             ) -> dict[str, float]:
+    """Mean validation costs of (shipped, candidate) run pairs with the hard penalties
+    that both runs of a scenario carry taken out of both (they cannot tell them apart)."""
+    totals: dict[str, list[float]] = {"shipped": [], "candidate": []}
+    for shipped, candidate in pairs:
+        common = sum(min(shipped.get(t, 0.0), candidate.get(t, 0.0))
+                     for t in ("wall", "unstable"))
+        totals["shipped"].append(shipped["total"] - common)
+        totals["candidate"].append(candidate["total"] - common)
+    return {k: float(np.mean(v)) for k, v in totals.items()}
+
+
 def run(args: argparse.Namespace) -> int:
     """The ``wievle tune`` command."""
     from models.params import load_params
     from wievle_ocp.results import atomic_directory, atomic_write_text
 
-    load_params(args.preset)
-    space = tuning_space(args.controller, args.preset)
+    # the shipped tuning of a parameter file is its preset's (controllers look it up by
+    # params.name): a fitted.toml of `wievle identify` starts from its base's gains
+    space = tuning_space(args.controller, load_params(args.preset).name)
+    preset = str(Path(args.preset).resolve()) if Path(args.preset).suffix == ".toml" \
+        else args.preset
     tune_names = args.scenarios or list(TUNING_SET)
     val_names = args.validation or list(VALIDATION_SET)
     check_names(tune_names, "--scenarios")
@@ -206,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mismatch < 0:
         raise TuneError(f"--mismatch: must be >= 0, got {args.mismatch}")
     weights = CostWeights()
-    tuning = scenario_set(tune_names, args.preset, args.mismatch, args.seed)
-    validation = scenario_set(val_names, args.preset, args.mismatch, args.seed + 1)
+    tuning = scenario_set(tune_names, preset, args.mismatch, args.seed)
+    validation = scenario_set(val_names, preset, args.mismatch, args.seed + 1)
     history = search(space, tuning, weights, args.trials, args.seed, args.jobs)
     best = min(history, key=lambda r: r["cost"])       # ties: the earlier (shipped first)
     shipped = history[0]
@@ -234,6 +262,9 @@ def run(args: argparse.Namespace) -> int:
             "candidate_cost": best_val["cost"], "kept": kept,
             "improvement_pct": 100.0 * (shipped_val["cost"] - written_cost)
             / shipped_val["cost"],
+            "without_shared_penalties": without_shared_penalties(
+                [(s["cost"], c["cost"]) for s, c in zip(shipped_val["runs"], best_val["runs"],
+                                                         strict=True)]),
             "scenarios": {s["label"]: {"shipped": s["cost"], "candidate": c["cost"],
                                        "shipped_metrics": s.get("metrics"),
                                        "candidate_metrics": c.get("metrics")}
