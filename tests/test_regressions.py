@@ -35,8 +35,8 @@ def test_a_yaw_step_across_180_deg_turns_the_short_way(controller):
 def test_every_planned_thrust_is_inside_the_bounds_before_the_final_clip(controller,
                                                                          scenario_name):
     """The MPCs' optimisations carry [T_REV, T_FWD] (x health) themselves: every thrust of
-    every plan (``HorizonController._plan``, what the solver returned, before the clip in
-    ``_emit``) is inside them. The scenarios drive the thrusters to their forward bound
+    every plan (``HorizonController.plan``, what the solver returned, before the final clip
+    of the command) is inside them. The scenarios drive the thrusters to their forward bound
     (a plan within 0.2 N of it); with the bounds removed from the optimisation the plans
     leave the box although the clipped commands never do."""
     scenario = _short(scenario_name, 4.0)
@@ -48,8 +48,8 @@ def test_every_planned_thrust_is_inside_the_bounds_before_the_final_clip(control
 
     def recording_step(t, x_hat, reference):
         out = step(t, x_hat, reference)
-        if ctrl._plan is not None and ctrl.last_status in ("ok", "rt", "maxiter"):
-            plans.append(np.array(ctrl._plan, copy=True))
+        if ctrl.plan is not None and ctrl.last_status in ("ok", "rt", "maxiter"):
+            plans.append(np.array(ctrl.plan, copy=True))
         return out
 
     ctrl.step = recording_step
