@@ -1,4 +1,5 @@
-"""System identification of the WIEVLE from flight logs (``wievle identify``).
+"""System identification of the WIEVLE from flight logs (``wievle identify``) and the design
+of the experiment that makes it identifiable (``wievle excite``).
 
 A package of its own, above ``models/`` and ``estimation/`` (it imports both: the vehicle
 model and the sensor specs that weigh the measurements) and below the CLI, like
@@ -10,5 +11,8 @@ model and the sensor specs that weigh the measurements) and below the CLI, like
 - :mod:`identification.tlog`: MAVLink ``.tlog`` export and import (pymavlink);
 - :mod:`identification.estimate`: multiple-shooting least squares on IPOPT, Fisher
   information, identifiability, replay;
-- :mod:`identification.command`: the command and its report files.
+- :mod:`identification.excite`: experiment design (``wievle excite``), a D-optimal
+  closed-loop multisine;
+- :mod:`identification.toml_text`: TOML text of the files the design tools write;
+- :mod:`identification.command`: the commands and their report files.
 """

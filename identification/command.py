@@ -28,6 +28,7 @@ from identification.logs import (
     sample_rate_hz,
 )
 from identification.model import parse_fit, with_values
+from identification.toml_text import toml_value
 from models.params import VehicleParams, load_params
 
 _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
@@ -35,19 +36,13 @@ _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
 
 def params_toml(params: VehicleParams, header: str) -> str:
     """A complete parameter TOML of ``params`` (every key, as ``load_params`` reads it)."""
-    def fmt(v: Any) -> str:
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, tuple):
-            return "[" + ", ".join(fmt(e) for e in v) + "]"
-        return repr(v)
-
     lines = [f"# {line}" for line in header.splitlines()]
-    lines += [f"name = {fmt(params.name)}", f"description = {fmt(params.description)}"]
+    lines += [f"name = {toml_value(params.name)}",
+              f"description = {toml_value(params.description)}"]
     for section in _SECTIONS:
         table = getattr(params, section)
         lines += ["", f"[{section}]"]
-        lines += [f"{f.name} = {fmt(getattr(table, f.name))}" for f in fields(table)]
+        lines += [f"{f.name} = {toml_value(getattr(table, f.name))}" for f in fields(table)]
     return "\n".join(lines) + "\n"
 
 

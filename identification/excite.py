@@ -71,6 +71,7 @@ from identification.estimate import (
 )
 from identification.logs import CHANNELS, MeasurementNoise, sample_rate_hz, table_log
 from identification.model import parse_fit
+from identification.toml_text import toml_value
 from models.params import VehicleParams, load_params
 from models.validation import InputError
 
@@ -267,24 +268,19 @@ def scenario_dict(design: Design, settings: ExciteSettings, pool: Pool) -> dict[
 
 def scenario_toml(raw: dict[str, Any], header: str) -> str:
     """TOML text of :func:`scenario_dict`'s mapping (the keys it uses)."""
-    def fmt(v: Any) -> str:
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(fmt(e) for e in v) + "]"
-        return repr(float(v))
-
     lines = [f"# {line}" for line in header.splitlines()]
-    lines += [f"{k} = {fmt(raw[k])}" for k in ("name", "description", "preset", "duration",
-                                               "controller")]
-    lines += ["", "[initial]", f"pose = {fmt(raw['initial']['pose'])}",
-              "", "[constraints]", f"depth = {fmt(raw['constraints']['depth'])}"]
+    lines += [f"{k} = {toml_value(raw[k])}"
+              for k in ("name", "description", "preset", "duration", "controller")]
+    lines += ["", "[initial]", f"pose = {toml_value(raw['initial']['pose'])}",
+              "", "[constraints]", f"depth = {toml_value(raw['constraints']['depth'])}"]
     for wall in raw["constraints"]["wall"]:
-        lines += ["[[constraints.wall]]", f"point = {fmt(wall['point'])}",
-                  f"normal = {fmt(wall['normal'])}"]
-    lines += ["", "[reference]", 'kind = "pose"', f"value = {fmt(raw['reference']['value'])}"]
+        lines += ["[[constraints.wall]]", f"point = {toml_value(wall['point'])}",
+                  f"normal = {toml_value(wall['normal'])}"]
+    lines += ["", "[reference]", 'kind = "pose"',
+              f"value = {toml_value(raw['reference']['value'])}"]
     for step in raw["reference"]["step"]:
-        lines.append(f"[[reference.step]]\nat = {fmt(step['at'])}\nvalue = {fmt(step['value'])}")
+        lines += ["[[reference.step]]", f"at = {toml_value(step['at'])}",
+                  f"value = {toml_value(step['value'])}"]
     return "\n".join(lines) + "\n"
 
 

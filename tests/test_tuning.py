@@ -110,12 +110,18 @@ def test_gains_file_flies_from_a_scenario(tuned: Path, tmp_path: Path) -> None:
 
 def test_same_seed_same_gains(tuned: Path, tmp_path: Path) -> None:
     """A rerun with the same seed, in one process instead of a pool, writes the same
-    gains; another seed searches other candidates."""
+    gains; another seed searches other candidates from the same shipped gains, also for a
+    parameter file that is not a preset name."""
     again = tmp_path / "again"
     assert main([*TUNE, "--jobs", "1", "--out", str(again)]) == 0
     assert (again / "gains.toml").read_text() == (tuned / "gains.toml").read_text()
     other = json.loads((tuned / "report.json").read_text())["history"]
-    assert main([*TUNE[:-1], "2", "--trials", "5", "--out", str(tmp_path / "s2")]) == 0
+    # on a parameter file named like its preset (a fitted.toml of `wievle identify`)
+    fitted = tmp_path / "fitted.toml"
+    fitted.write_text((Path(__file__).parents[1] / "models" / "presets" / "physical.toml"
+                       ).read_text())
+    assert main([*TUNE[:-1], "2", "--trials", "5", "--preset", str(fitted),
+                 "--out", str(tmp_path / "s2")]) == 0
     seed2 = json.loads((tmp_path / "s2" / "report.json").read_text())["history"]
     assert seed2[0]["values"] == other[0]["values"]            # the shipped candidate
     assert not math.isclose(seed2[1]["cost"], other[1]["cost"])

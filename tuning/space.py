@@ -35,6 +35,7 @@ import numpy as np
 
 from controllers.cascade import check_gains_file, gains_path
 from controllers.mpc_config import load_mpc_config, mpc_settings_path
+from identification.toml_text import toml_value
 from models.validation import InputError
 
 CONTROLLERS = ("pid", "lqr", "mpc-linear", "nmpc-rt")
@@ -173,9 +174,9 @@ class TuningSpace:
             for ctrl, tables in content.items():
                 for table, rows in tables.items():
                     lines += ["", f"[{ctrl}.{table}]"]
-                    lines += [f"{key} = {_fmt(value)}" for key, value in rows.items()]
+                    lines += [f"{key} = {toml_value(value)}" for key, value in rows.items()]
         else:
-            lines += [f"{key} = {_fmt(value)}" for key, value in content.items()]
+            lines += [f"{key} = {toml_value(value)}" for key, value in content.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -191,20 +192,6 @@ def _set(content: dict[str, Any], entry: tuple[Any, ...], value: float | int) ->
     for key in entry[:-1]:
         node = node[key]
     node[entry[-1]] = value
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_fmt(v)}" for k, v in value.items()) + " }"
-    if isinstance(value, list):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, int):
-        return str(value)
-    return repr(float(value))
 
 
 def tuning_space(controller: str, preset: str) -> TuningSpace:
