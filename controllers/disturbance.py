@@ -49,6 +49,7 @@ from controllers.prediction import (
 from models.codegen import Evaluator, compiled
 from models.dynamics import DOF4_IN_DOF6
 from models.params import VehicleParams
+from models.rotations import ned_to_yaw, yaw_to_ned
 from models.thrusters import thruster_geometry
 
 _DOF4 = np.array(DOF4_IN_DOF6)   # the 4-DOF state inside the 6-DOF one
@@ -56,9 +57,8 @@ _DOF4 = np.array(DOF4_IN_DOF6)   # the 4-DOF state inside the 6-DOF one
 
 def body_disturbance(d_ned: np.ndarray, psi: float) -> np.ndarray:
     """d in the axes of a level vehicle at heading psi: [R(psi)^T [X, Y], Z, N]."""
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([c * d_ned[0] + s * d_ned[1], -s * d_ned[0] + c * d_ned[1],
-                     d_ned[2], d_ned[3]])
+    x, y = ned_to_yaw(psi, d_ned[0], d_ned[1])
+    return np.array([x, y, d_ned[2], d_ned[3]])
 
 
 def cancelling_thrust(B4: np.ndarray, d_body: np.ndarray) -> np.ndarray:
@@ -128,8 +128,7 @@ class DisturbanceObserver:
         fx, fy, fz, fn = np.linalg.solve(sensitivity, nu_error).tolist()
         # body -> NED at the mid-step heading (the force acted over the whole step)
         psi = 0.5 * (float(x_prev[3]) + float(predicted[3]))
-        c, s = math.cos(psi), math.sin(psi)
-        force_ned = np.array([c * fx - s * fy, s * fx + c * fy, fz, fn])
+        force_ned = np.array([*yaw_to_ned(psi, fx, fy), fz, fn])
         self.estimate = np.minimum(np.maximum(self.estimate + self.gain * force_ned,
                                               -self.bound), self.bound)
         return self.estimate

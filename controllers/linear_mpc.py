@@ -42,12 +42,8 @@ from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment
 from models.linearise import linearise
 from models.params import VehicleParams
+from models.rotations import ned_to_yaw, wrap_angle
 from models.trim import HOVER_DEPTH_M, trim
-
-
-def wrap(angle: np.ndarray | float) -> np.ndarray | float:
-    """Angle wrapped to [-pi, pi) with atan2(sin, cos) [rad]."""
-    return np.arctan2(np.sin(angle), np.cos(angle))
 
 
 def error_state(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -56,10 +52,9 @@ def error_state(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
     Returns [R(psi)^T (p - p_ref)_xy, z - z_ref, wrap(psi - psi_ref), u, v, w, r] [SI].
     """
     x4 = x[list(DOF4_IN_DOF6)]
-    c, s = math.cos(x4[3]), math.sin(x4[3])
-    dx, dy = x4[0] - reference[0], x4[1] - reference[1]
-    return np.r_[c * dx + s * dy, -s * dx + c * dy, x4[2] - reference[2],
-                 wrap(x4[3] - reference[3]), x4[4:8]]
+    ex, ey = ned_to_yaw(float(x4[3]), x4[0] - reference[0], x4[1] - reference[1])
+    return np.r_[ex, ey, x4[2] - reference[2], wrap_angle(float(x4[3] - reference[3])),
+                 x4[4:8]]
 
 
 @dataclass(frozen=True)
@@ -280,13 +275,14 @@ class StageQP:
         return lo, hi
 
     def osqp_problem(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, Ax: np.ndarray,
-                     Px: np.ndarray) -> OSQPProblem:
-        """The QP with these values, as OSQP is set up with it (the initial data)."""
+                     Px: np.ndarray, scaling: int = 10) -> OSQPProblem:
+        """The QP with these values, as OSQP is set up with it (the initial data), with
+        ``scaling`` Ruiz iterations (OSQP's default 10)."""
         A = sp.csc_matrix((Ax, (self._rows_a[self._perm], self._cols_a[self._perm])),
                           shape=self._shape)
         P = sp.csc_matrix((Px, (self._P_rows, self._P_cols)),
                           shape=(self.layout.nz, self.layout.nz))
-        return OSQPProblem(P, q, A, lo, hi, self._eps, self._max_iter)
+        return OSQPProblem(P, q, A, lo, hi, self._eps, self._max_iter, scaling)
 
     def native_data(self) -> tuple[dict[str, int | float], dict[str, tuple[str, np.ndarray]]]:
         """Sizes and pattern arrays of the QP for the C step (``wv_data.h``)."""

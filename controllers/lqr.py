@@ -30,7 +30,7 @@ from controllers.mpc_config import MPCConfig, load_mpc_config
 from models.allocation import ConstrainedAllocator
 from models.params import VehicleParams
 from models.thrusters import thruster_geometry
-from models.trim import trim
+from models.trim import HOVER_DEPTH_M, trim
 
 
 class LQRController:
@@ -62,7 +62,7 @@ class LQRController:
         self.dt = dt
         self.params = params
         self.config = cfg = config or load_mpc_config(params.name)
-        point = trim(params, 5.0).require()
+        point = trim(params, HOVER_DEPTH_M).require()
         self._hover = point.thrust
         Ad, Bd = hover_model(params, dt)
         Q = np.diag([*cfg.q_position, cfg.q_yaw, *cfg.q_velocity])

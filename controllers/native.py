@@ -76,13 +76,16 @@ class OSQPProblem:
     u: np.ndarray
     eps: float
     max_iter: int
+    scaling: int = 10
 
     def settings(self) -> dict[str, object]:
-        """OSQP settings: those the MPCs have always used, the adaptive-rho interval fixed
-        (OSQP's default 0 picks one from the setup time when profiling is on)."""
+        """OSQP settings: tolerance, iteration limit and Ruiz scaling iterations of the
+        controller, warm starts, no polishing, the adaptive-rho interval fixed (OSQP's
+        default 0 picks one from the setup time when profiling is on)."""
         return {"eps_abs": self.eps, "eps_rel": self.eps, "max_iter": self.max_iter,
                 "polishing": False, "verbose": False, "warm_starting": True,
-                "check_termination": 10, "adaptive_rho_interval": 50}
+                "check_termination": 10, "adaptive_rho_interval": 50,
+                "scaling": self.scaling}
 
     def digest(self) -> bytes:
         """Bytes that identify the problem and settings (for the cache key)."""

@@ -86,6 +86,11 @@ _YAW = {4: 3, 6: 5}                                 # psi inside the model state
 _VEL = {4: (4, 5, 6, 7), 6: (6, 7, 8, 9, 10, 11)}   # bounded velocities
 # A full solve stops iterating (status "maxiter") once this share of the budget is used.
 _ITERATE_SHARE = 0.5
+# OSQP's Ruiz scaling iterations for the real-time iteration: every step changes the QP's
+# matrices, so OSQP rescales and refactors each step; one iteration instead of ten halved
+# the step (pose-fig35: 1.2 -> 0.68 ms) with the same closed loop, while the converged
+# SQP kept ten (with one it stalled in mpc-corridor). docs/mpc.md has the numbers.
+_RTI_SCALING = 1
 
 
 class NonlinearMPC(HorizonController):
@@ -185,7 +190,8 @@ class NonlinearMPC(HorizonController):
         Px = self.qp.hessian_values(np.ones(L.nz))
         arrays |= {"wv_Ax_setup": ("double", Ax), "wv_Px_setup": ("double", Px)}
         return NativeProblem(defines, arrays, (*self._observer_functions(), F_val, F_jac),
-                             self.qp.osqp_problem(q_extra, lo, hi, Ax, Px),
+                             self.qp.osqp_problem(q_extra, lo, hi, Ax, Px,
+                                                  _RTI_SCALING if self.real_time else 10),
                              f"{self.name} for the {self.params.name!r} vehicle")
 
 

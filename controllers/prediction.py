@@ -23,7 +23,7 @@ from models.authority import attainable_wrench
 from models.dynamics import state_derivative
 from models.integrators import rk4_step
 from models.params import VehicleParams
-from models.trim import trim
+from models.trim import HOVER_DEPTH_M, trim
 
 N_THRUST = 4
 N_DISTURBANCE = 4
@@ -42,7 +42,7 @@ def velocity_bounds(params: VehicleParams) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _velocity_bounds(params: VehicleParams) -> tuple[float, float, float, float]:
-    speeds = attainable_wrench(params, trim(params, 5.0)).steady_speed
+    speeds = attainable_wrench(params, trim(params, HOVER_DEPTH_M)).steady_speed
     v_max = 2.0 * max(speeds["surge"], speeds["sway"], speeds["heave_down"], speeds["heave_up"])
     return v_max, v_max, v_max, 2.0 * speeds["yaw_nm"]
 
