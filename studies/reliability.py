@@ -219,6 +219,20 @@ def mutations(text: str) -> list[tuple[str, str, str]]:
     return out
 
 
+def names_field(message: str, field: str) -> bool:
+    """Whether an error message names ``field``: the dotted name as one token, or (a key
+    of an inline table of overrides, e.g. ``[params] hydrostatics = {...}``) its table
+    followed later by the key as one token."""
+    def token(name: str) -> str:
+        return rf"(^|[ .:/]){re.escape(name)}(\[|:|\.| |$)"
+
+    if re.search(token(field), message):
+        return True
+    table, _, key = field.rpartition(".")
+    found = re.search(token(table), message) if table else None
+    return found is not None and re.search(token(key), message[found.end():]) is not None
+
+
 def _load(loader: str, path: Path) -> None:
     from controllers.cascade import check_gains_file
     from controllers.mpc_config import load_mpc_config
@@ -244,8 +258,7 @@ def malformed_case(case: tuple[str, str, str, str, str]) -> dict[str, Any]:
         except InputError as exc:
             message = str(exc)
             names = (str(path) in message and len(message.splitlines()) == 1
-                     and re.search(rf"(^|[ .:]){re.escape(field)}(\[|:|\.| |$)", message)
-                     is not None)
+                     and names_field(message, field))
             return {"file": name, "field": field, "what": what, "rejected": True,
                     "names_field": bool(names), "message": message.replace(tmp, "")}
         except Exception as exc:  # not an InputError: a traceback for the user

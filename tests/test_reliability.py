@@ -2,7 +2,7 @@
 the mutation generator against hand-written expectations, and the summary written from the
 numbers."""
 
-from studies.reliability import campaign, malformed_case, mutations, summary
+from studies.reliability import campaign, malformed_case, mutations, names_field, summary
 from wievle_ocp.scenario import SCENARIO_DIR
 
 TEXT = """name = "t"
@@ -35,6 +35,14 @@ def test_a_file_that_loads_or_a_message_without_the_field_is_not_counted():
     assert hit["rejected"] and hit["names_field"]
     miss = malformed_case(("scenario", "h.toml", bad, "reference.kind", "nan"))
     assert miss["rejected"] and not miss["names_field"]
+
+
+def test_a_message_names_the_field_as_a_token():
+    assert names_field("f.toml: reference.vlaue: unknown key", "reference.vlaue")
+    assert names_field("f.toml: preset/params: p.toml (overrides): hydrostaticsx: unknown "
+                       "key", "params.hydrostaticsx")
+    assert not names_field("f.toml: reference.values: unknown key", "reference.value")
+    assert not names_field("f.toml: hydrostaticsx: unknown key", "params.hydrostaticsx")
 
 
 def test_a_small_campaign_of_each_kind():
