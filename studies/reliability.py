@@ -16,7 +16,9 @@ Five campaigns, each a list of independent cases run through
   (``HorizonController.inject_failures``); counted: failures injected and those the
   fallback caught (the command finite, inside the bounds, the status a fallback);
 - ``nees``: DVL-aided station keeping with 10 % outliers on every aiding sensor
-  (:func:`nees_case`); the fraction of time the NEES is inside its 99 % band.
+  (:func:`nees_case`); the fraction of time the NEES is inside its 99 % band;
+- ``surface``: the thrust rate of each controller holding a target at the surface
+  (:func:`surface_case`).
 
 Every count comes from the run; nothing is assumed.
 """
@@ -346,6 +348,31 @@ def nees_case(seed: int, duration_s: float = 120.0) -> dict[str, Any]:
             "divergence": len(run.divergence)}
 
 
+# --------------------------------------------------------------------------- surface
+
+SURFACE_CONTROLLERS = ("pid", "pid-thesis", "lqr", "mpc-linear", "nmpc-rt")
+SURFACE_SETTLE_S = 10.0
+
+
+def surface_case(controller: str) -> dict[str, Any]:
+    """Thrust rate at the surface: the `physical` vehicle from 1 m to a pose target at
+    z = 0 for 20 s; RMS of |dT_cmd/dt| over the thrusters once settled (t >= 10 s), and the
+    depth band it settled in. Holding 5 m in still water gives < 0.01 N/s with every
+    controller (tests/test_failsafe.py)."""
+    from wievle_ocp.estimator import thrust_rate
+    from wievle_ocp.scenario import scenario_from_dict
+    from wievle_ocp.simulate import simulate
+
+    raw = {"name": "surface", "preset": "physical", "duration": 20.0,
+           "initial": {"pose": [0.0, 0.0, 1.0, 0.0]},
+           "reference": {"kind": "pose", "value": [0.0, 0.0, 0.0, 0.0]}}
+    res = simulate(scenario_from_dict(raw), controller)
+    settled = res.t >= SURFACE_SETTLE_S
+    rate = thrust_rate(res)[:-1][settled[1:-1]]
+    return {"controller": controller, "thrust_rate_rms_n_s": float(np.sqrt(np.mean(rate**2))),
+            "depth_m": [float(res.x[settled, 2].min()), float(res.x[settled, 2].max())]}
+
+
 # --------------------------------------------------------------------------- campaign
 
 def _describe(case: tuple[Any, ...]) -> str:
@@ -354,11 +381,13 @@ def _describe(case: tuple[Any, ...]) -> str:
 
 def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
              malformed: int | None = None, nees_runs: int = 10, solver_runs: int = 20,
-             soak_runs: int = 0, controllers: Sequence[str] | None = None) -> dict[str, Any]:
+             soak_runs: int = 0, controllers: Sequence[str] | None = None,
+             surface: Sequence[str] = SURFACE_CONTROLLERS) -> dict[str, Any]:
     """Run the campaigns: ``runs`` short random scenarios (spread over every controller)
     and ``soak_runs`` of ``SOAK_DURATION_S`` with the 100 Hz controllers; ``malformed``
     mutated files (None: all), ``nees_runs`` and ``solver_runs`` runs; ``controllers``:
-    those of the short runs (default every registered one)."""
+    those of the short runs (default every registered one); ``surface``: the controllers
+    of the surface campaign."""
     from wievle_ocp.executor import CaseFailure, run_cases
 
     names = list(controllers or controller_names())
@@ -407,6 +436,9 @@ def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
                       "in_band_median": float(np.median(fractions)) if fractions else None,
                       "in_band_min": float(np.min(fractions)) if fractions else None,
                       "exceptions": len(results) - len(fractions)}
+    results = go(surface_case, list(surface), "surface")
+    report["surface"] = {r["controller"]: {k: r[k] for k in ("thrust_rate_rms_n_s", "depth_m")}
+                         for r in results if "controller" in r}
     report["wall_time_s"] = time.perf_counter() - tic
     return report
 
@@ -429,6 +461,9 @@ def summary(report: dict[str, Any]) -> str:
         f"EKF NEES with {e['outlier_rate']:.0%} outliers: inside the 99 % band "
         f"[{e['band'][0]:.2f}, {e['band'][1]:.2f}] {e['in_band_median']:.1%} of the time "
         f"(median of {e['runs']} runs; worst {e['in_band_min']:.1%})",
+        "thrust rate at a surface target (RMS once settled): " + ", ".join(
+            f"{name} {v['thrust_rate_rms_n_s']:.3g} N/s (z {v['depth_m'][0]:.2f}-"
+            f"{v['depth_m'][1]:.2f} m)" for name, v in report.get("surface", {}).items()),
         f"wall time {report['wall_time_s']:.0f} s",
     ]
     lines += [f"  exception: {x}" for x in s["exception_examples"]]

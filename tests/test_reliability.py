@@ -47,7 +47,7 @@ def test_a_message_names_the_field_as_a_token():
 
 def test_a_small_campaign_of_each_kind():
     report = campaign(4, jobs=1, malformed=30, nees_runs=1, solver_runs=1, soak_runs=1,
-                      controllers=["pid", "open-loop"])
+                      controllers=["pid", "open-loop"], surface=["pid"])
     s = report["scenarios"]
     assert (s["runs"], s["exceptions"], s["violations"]) == (5, 0, 0)
     assert s["steps"] >= 100 * 100          # the 100 s soak run alone at 100 Hz
@@ -59,3 +59,5 @@ def test_a_small_campaign_of_each_kind():
     text = summary(report)
     assert "5 runs" in text and "30 tried, 30 rejected, 30 with one line" in text
     assert f"{v['injected']} in 1 runs, {v['caught']} caught" in text
+    rate = report["surface"]["pid"]["thrust_rate_rms_n_s"]
+    assert rate < 1.0 and f"pid {rate:.3g} N/s" in text
