@@ -82,6 +82,8 @@ def run_case(case: tuple[str, str, str]) -> dict[str, Any]:
     # the logs are sampled at the controller's calls: its rate, as flown
     metrics["controller_hz"] = round(float(1.0 / (result.t[1] - result.t[0])), 6)
     metrics["max_pitch_deg"] = float(np.degrees(np.abs(result.x[:, 4]).max()))
+    start = float(result.wall_clearance_m[0])
+    metrics["start_wall_clearance_m"] = start if math.isfinite(start) else None
     return metrics
 
 
@@ -351,11 +353,13 @@ def wall_lines(scenario: str, rows: list[dict[str, Any]]) -> list[str]:
            f"{r['time_in_wall_s']:.1f} s)" for r in done
            if r["max_wall_violation_m"] > WALL_CLEAR_M]
     clear = [r["controller"] for r in done if r["max_wall_violation_m"] <= WALL_CLEAR_M]
+    start = min((r.get("start_wall_clearance_m") for r in done
+                 if r.get("start_wall_clearance_m") is not None), default=None)
     return [f"- `{scenario}`: kept the hull out of the walls (< {WALL_CLEAR_M:g} m): "
             f"{', '.join(clear) or 'none'}; in a wall: {', '.join(hit) or 'none'}"
             " (only the MPCs are given the walls"
-            + ("; `mpc-wall-start` begins 0.1 m inside one, so what counts there "
-               "is the time to get out)." if scenario == "mpc-wall-start" else ").")]
+            + (f"; the run begins {-start:.2f} m inside one, so what counts there is the "
+               "time to get out)." if start is not None and start < 0.0 else ").")]
 
 
 def translate_lines(rows: list[dict[str, Any]]) -> list[str]:

@@ -197,7 +197,10 @@ def test_wall_lines_split_the_controllers_at_the_stated_threshold():
     assert f"(< {limit:g} m): mpc-linear; in a wall: pid (" in line
     rows[0]["max_wall_violation_m"] = 0.0
     assert "in a wall: none" in control.wall_lines("mpc-corridor", rows)[0]
+    assert "begins" not in control.wall_lines("mpc-corridor", rows)[0]
     assert control.wall_lines("mpc-wall-start", rows) == []
+    rows[1]["start_wall_clearance_m"] = -0.12          # started 12 cm inside a wall
+    assert "the run begins 0.12 m inside one" in control.wall_lines("mpc-corridor", rows)[0]
 
 
 def test_translate_remark_follows_the_measured_depth_loss_and_pitch():
