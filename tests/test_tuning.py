@@ -9,7 +9,6 @@ scenario's `[controller] gains`.
 from __future__ import annotations
 
 import json
-import math
 import tomllib
 from pathlib import Path
 
@@ -121,10 +120,14 @@ def test_same_seed_same_gains(tuned: Path, tmp_path: Path) -> None:
     fitted.write_text((Path(__file__).parents[1] / "models" / "presets" / "physical.toml"
                        ).read_text())
     assert main([*TUNE[:-1], "2", "--trials", "5", "--preset", str(fitted),
-                 "--out", str(tmp_path / "s2")]) == 0
-    seed2 = json.loads((tmp_path / "s2" / "report.json").read_text())["history"]
+                 "--mismatch", "1", "--out", str(tmp_path / "s2")]) == 0
+    rep2 = json.loads((tmp_path / "s2" / "report.json").read_text())
+    seed2 = rep2["history"]
+    # one off-nominal mismatch draw added to each set, on that set's targets
+    assert rep2["tuning_set"][2].endswith("-mismatch-0") and len(rep2["tuning_set"]) == 3
+    assert rep2["validation_set"] == ["pose-fig36", "pose-fig36-mismatch-0"]
     assert seed2[0]["values"] == other[0]["values"]            # the shipped candidate
-    assert not math.isclose(seed2[1]["cost"], other[1]["cost"])
+    assert seed2[1]["values"] != other[1]["values"]
 
 
 def test_bad_requests_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
