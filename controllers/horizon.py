@@ -21,12 +21,14 @@ every MPC shares.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 
+import casadi as ca
 import numpy as np
 
 from controllers.disturbance import observer_constants, observer_function
 from controllers.mpc_config import MPCConfig
-from controllers.native import NativeProblem, NativeStep
+from controllers.native import ModelCode, NativeProblem, NativeStep, model_key
 from controllers.prediction import renamed
 from models.params import VehicleParams
 from models.thrusters import thruster_geometry
@@ -177,8 +179,15 @@ class HorizonController:
                   "wv_obs_bound": ("double", bound), "wv_obs_nu_max": ("double", nu_max)}
         return defines, arrays
 
-    def _observer_functions(self) -> tuple:
-        """The observer's one-step prediction for the C code (none when it is off)."""
-        if self.config.disturbance_time_s <= 0.0:
-            return ()
-        return (renamed(observer_function(self.params, self.dt), "wv_obs"),)
+    def _model_code(self, *parts: object,
+                    extra: Callable[[], tuple[ca.Function, ...]] = tuple) -> ModelCode:
+        """The CasADi Functions of the C step: the observer's one-step prediction (when it
+        is on) and ``extra()``; ``parts`` name what else determines them (cache key)."""
+        observer = self.config.disturbance_time_s > 0.0
+        params, dt = self.params, self.dt
+
+        def build() -> tuple[ca.Function, ...]:
+            own = (renamed(observer_function(params, dt), "wv_obs"),) if observer else ()
+            return (*own, *extra())
+
+        return ModelCode(model_key(params, dt, observer, *parts), build)

@@ -415,5 +415,5 @@ class LinearMPC(HorizonController):
         Px = self.qp.hessian_values(np.ones(L.nz))
         arrays |= {"wv_Ax_setup": ("double", Ax), "wv_Px_setup": ("double", Px)}
         qp = self.qp.osqp_problem(q, lo, hi, Ax, Px)
-        return NativeProblem(defines, arrays, self._observer_functions(), qp,
+        return NativeProblem(defines, arrays, self._model_code("mpc-linear"), qp,
                              f"mpc-linear for the {self.params.name!r} vehicle")

@@ -32,6 +32,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
@@ -96,6 +97,40 @@ class OSQPProblem:
 
 
 @dataclass(frozen=True)
+class ModelCode:
+    """The CasADi Functions of a controller's C step, built only when their C is not cached.
+
+    Building the shooting map with common-subexpression elimination takes seconds (2.5 s
+    for the 4-DOF thesis map); the generated C is therefore cached under ``key``, which
+    names what determines it (vehicle, rates, sizes, the CasADi version and the source of
+    the modules that build the expressions).
+
+    Attributes
+    ----------
+    key : str
+    build : callable
+        () -> tuple of Functions, generated into wv_model.c under their names
+        (``wv_obs``, ``wv_F_val``, ``wv_F_jac``).
+    """
+
+    key: str
+    build: Callable[[], tuple[ca.Function, ...]] = field(compare=False)
+
+
+def model_key(*parts: object) -> str:
+    """A :class:`ModelCode` key from the parts that determine the Functions (reprs), the
+    CasADi version and the source of ``models/`` and the controllers' prediction code."""
+    h = hashlib.sha256(ca.__version__.encode())
+    for part in parts:
+        h.update(repr(part).encode() + b"\0")
+    here = Path(__file__).parent
+    for source in [*sorted((here.parent / "models").glob("*.py")), here / "prediction.py",
+                   here / "disturbance.py"]:
+        h.update(source.read_bytes())
+    return h.hexdigest()[:24]
+
+
+@dataclass(frozen=True)
 class NativeProblem:
     """What ``wievle_ctrl.c`` needs of one controller.
 
@@ -105,8 +140,8 @@ class NativeProblem:
         ``#define`` constants of wv_data.h: ints (sizes, flags) and floats.
     arrays : dict
         name -> ("double" or "int", values): the constant arrays of wv_data.c.
-    functions : tuple of casadi.Function
-        Generated into wv_model.c under their names (``wv_obs``, ``wv_F_val``, ``wv_F_jac``).
+    model : ModelCode
+        The CasADi Functions of wv_model.c.
     qp : OSQPProblem
     description : str
         One line for the generated files' headers.
@@ -114,7 +149,7 @@ class NativeProblem:
 
     defines: dict[str, int | float]
     arrays: dict[str, tuple[str, np.ndarray]]
-    functions: tuple[ca.Function, ...]
+    model: ModelCode
     qp: OSQPProblem
     description: str = ""
     _sources: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
@@ -170,12 +205,21 @@ def _data_files(problem: NativeProblem) -> dict[str, str]:
 
 
 def _model_files(problem: NativeProblem) -> dict[str, str]:
+    """wv_model.c / .h: from the cache, else generated from the Functions (and cached)."""
+    names = ("wv_model.c", "wv_model.h")
+    folder = cache_dir() / "model-src" / problem.model.key
+    if all((folder / name).is_file() for name in names):
+        return {name: (folder / name).read_text() for name in names}
     generator = ca.CodeGenerator("wv_model.c", {"with_header": True})
-    for function in problem.functions:
+    for function in problem.model.build():
         generator.add(function)
-    with tempfile.TemporaryDirectory() as tmp:
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
         generator.generate(tmp + os.sep)
-        return {name: (Path(tmp) / name).read_text() for name in ("wv_model.c", "wv_model.h")}
+        files = {name: (Path(tmp) / name).read_text() for name in names}
+        for name in names:   # each file atomic: a concurrent process writes the same text
+            os.replace(Path(tmp) / name, folder / name)
+    return files
 
 
 def _glue_files() -> dict[str, str]:

@@ -79,8 +79,9 @@ from controllers.native import NativeProblem, merge_data
 from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
 from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment
+from models.linearise import linearise
 from models.params import VehicleParams
-from models.trim import HOVER_DEPTH_M
+from models.trim import HOVER_DEPTH_M, trim
 
 _YAW = {4: 3, 6: 5}                                 # psi inside the model state
 _VEL = {4: (4, 5, 6, 7), 6: (6, 7, 8, 9, 10, 11)}   # bounded velocities
@@ -173,23 +174,26 @@ class NonlinearMPC(HorizonController):
                 "wv_Bd": ("double", np.zeros(1)), "wv_Ed": ("double", np.zeros(1))})
         defines, arrays = merge_data(self._common_data(), self.qp.native_data(),
                                      environment_data(self.env, depth_min, margin), own)
-        F_val, F_jac = shooting_map(self.params, self.dof, self.dt, self.substeps, L.N)
-        # OSQP's initial data: the QP of the first step of a start at hover.
-        x_hover = np.r_[0.0, 0.0, HOVER_DEPTH_M, np.zeros(9)][model_states]
+        params, dof, dt, substeps, N = self.params, self.dof, self.dt, self.substeps, L.N
+        model = self._model_code("nmpc", dof, substeps, N,
+                                 extra=lambda: shooting_map(params, dof, dt, substeps, N))
+        # OSQP's initial data: the QP of a start at hover, with the ZOH linearisation there
+        # (the first step's linearisation, to first order; it sets OSQP's scaling only).
+        point = trim(params, HOVER_DEPTH_M).require()
+        Ad, Bd = linearise(params, point.x, point.thrust, dof).discretise(dt)
+        x_hover = point.x[model_states]
         X = np.tile(x_hover, (L.N, 1))
-        U = np.tile(self._hover_nominal, (L.N, 1))
-        _, Ak, Bk, F0 = (np.asarray(r) for r in F_jac(X.T, U.T, np.zeros(4)))
-        A = Ak.T.reshape(L.N, L.n, L.n).transpose(0, 2, 1)
-        B = Bk.T.reshape(L.N, L.m, L.n).transpose(0, 2, 1)
+        c0 = x_hover - Ad @ x_hover - Bd @ point.thrust
         rows = soft_rows(self.env, X[:, 0:2], depth_min, margin, cfg.box_sharpness)
-        Ax = self.qp.matrix_values(A, B, rows.G)
+        Ax = self.qp.matrix_values(np.broadcast_to(Ad, (N, L.n, L.n)),
+                                   np.broadcast_to(Bd, (N, L.n, L.m)), rows.G)
         lo_t, hi_t = self.thrust_bounds()
         z_lo[L.u0:L.s0].reshape(L.N, L.m)[:] = lo_t
         z_hi[L.u0:L.s0].reshape(L.N, L.m)[:] = hi_t
-        lo, hi = self.qp.bounds(-F0.T, rows.g, cfg.rate_limit_n, z_lo, z_hi)
+        lo, hi = self.qp.bounds(np.tile(-c0, (N, 1)), rows.g, cfg.rate_limit_n, z_lo, z_hi)
         Px = self.qp.hessian_values(np.ones(L.nz))
         arrays |= {"wv_Ax_setup": ("double", Ax), "wv_Px_setup": ("double", Px)}
-        return NativeProblem(defines, arrays, (*self._observer_functions(), F_val, F_jac),
+        return NativeProblem(defines, arrays, model,
                              self.qp.osqp_problem(q_extra, lo, hi, Ax, Px,
                                                   _RTI_SCALING if self.real_time else 10),
                              f"{self.name} for the {self.params.name!r} vehicle")

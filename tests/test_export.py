@@ -19,6 +19,7 @@ import pytest
 from controllers.horizon import HorizonController
 from controllers.native import MODEL_CFLAGS, library_path, object_path
 from wievle_ocp.export import ExportRequest, build_controller, export
+from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -70,15 +71,15 @@ def run_example(program: Path, lines: np.ndarray, *args: str) -> np.ndarray:
     return np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
 
 
-def fly(request: ExportRequest, health: np.ndarray | None = None) -> Recorder:
+def fly(request: ExportRequest, health: np.ndarray | None = None
+        ) -> tuple[Recorder, SimResult]:
     """The Python controller of the export in the request's scenario (injected failures)."""
     ctrl = build_controller(request)
     if health is not None:
         ctrl.set_health(health)
     ctrl.inject_failures(FAILED_CALLS)
     recorder = Recorder(ctrl)
-    simulate(load_scenario(request.scenario), recorder)
-    return recorder
+    return recorder, simulate(load_scenario(request.scenario), recorder)
 
 
 CASES = [(c, s) for s in ("pose-fig35", "mpc-corridor")
@@ -90,7 +91,7 @@ def test_the_export_returns_the_python_controllers_thrusts(controller, scenario,
     request = ExportRequest(controller, scenario=scenario)
     program = build(request, tmp_path / "export",
                     full=(controller, scenario) == ("nmpc-rt", "pose-fig35"))
-    recorder = fly(request)
+    recorder, result = fly(request)
     out = run_example(program, np.array(recorder.lines), "--fail",
                       ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)
@@ -101,24 +102,37 @@ def test_the_export_returns_the_python_controllers_thrusts(controller, scenario,
     np.testing.assert_array_equal(status == 1, python_fallback)
     assert FAILED_CALLS <= set(np.flatnonzero(python_fallback))
     np.testing.assert_allclose(out[:, 1:], python, rtol=0.0, atol=TOL_N)
+    # and the controller does its job through the failures: thrust within the limits,
+    # the target reached (the thesis pose tolerances), the hull clear of the walls
+    t = build_controller(request).params.thrusters
+    assert python.min() >= t.t_rev_n - TOL_N and python.max() <= t.t_fwd_n + TOL_N
+    x, ref = result.x[-1], result.reference[-1]
+    assert np.linalg.norm(x[0:3] - ref[0:3]) < 0.05
+    assert abs(np.degrees(np.arctan2(np.sin(x[5] - ref[3]), np.cos(x[5] - ref[3])))) < 1.0
+    sc = load_scenario(scenario)
+    assert sc.environment.clearance(result.x[:, 0:2], sc.vehicle_params().hull.radius_m
+                                    ).min() >= 0.0
 
 
 @pytest.mark.parametrize("controller", ["nmpc-rt", "mpc-linear"])
 def test_the_export_with_a_dead_thruster(controller, tmp_path):
     request = ExportRequest(controller, scenario="pose-fig35")
     program = build(request, tmp_path / "export", full=False)
-    recorder = fly(request, health=DEAD)
+    recorder, _ = fly(request, health=DEAD)
     out = run_example(program, np.array(recorder.lines), "--health", *map(str, DEAD),
                       "--fail", ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)
     np.testing.assert_allclose(out[:, 1:], python, rtol=0.0, atol=TOL_N)
+    t = build_controller(request).params.thrusters
+    assert np.all(python >= t.t_rev_n * DEAD - TOL_N) and np.all(python <= t.t_fwd_n * DEAD
+                                                                  + TOL_N)
     assert np.all(out[:, 4] == 0.0)          # the dead thruster is never asked for thrust
 
 
 def test_bad_input_is_refused_and_leaves_the_controller_usable(tmp_path):
     request = ExportRequest("nmpc-rt", scenario="pose-fig35")
     program = build(request, tmp_path / "export", full=False)
-    lines = np.array(fly(request).lines[:40])
+    lines = np.array(fly(request)[0].lines[:40])
     bad_state, bad_yaw = lines[10].copy(), lines[20].copy()
     bad_state[5] = np.nan                    # theta
     bad_yaw[16] = 90.0                       # a yaw reference in degrees

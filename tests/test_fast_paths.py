@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controllers.nmpc import NonlinearMPC
 from controllers.prediction import (
     rk4_substeps,
     shooting_expression,
@@ -36,8 +37,21 @@ def test_the_compiled_shooting_map_equals_the_interpreted_one():
                 rng.uniform(-15.0, 40.0, 4), rng.normal(size=4))
         for a, b in zip(interpreted(*args), fast(*args), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    # the map the MPCs use is the compiled Function of the same name
-    assert shooting_map(params, 4, dt, substeps, 2)[1].name() == "map2_F_jac"
+
+
+def test_the_mpc_c_step_evaluates_the_interpreted_shooting_map():
+    """The shooting map inside the MPC's compiled step (controllers/native.py) is the
+    interpreted CasADi map, to the last bit (same operations, no fast-math)."""
+    params = load_params("physical")
+    ctrl = NonlinearMPC(params, real_time=True)
+    _, interpreted = shooting_map(params, 4, ctrl.dt, ctrl.substeps, ctrl.layout.N)
+    in_library = ca.external("wv_F_jac", str(ctrl._native.library))
+    rng = np.random.default_rng(4)
+    N = ctrl.layout.N
+    args = (np.r_[rng.normal(size=(2, N)), np.full((1, N), 5.0), 0.3 * rng.normal(size=(5, N))],
+            rng.uniform(-15.0, 40.0, (4, N)), rng.normal(size=(4, N)))
+    for a, b in zip(interpreted(*args), in_library(*args), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_compiled_falls_back_to_the_interpreted_function_without_a_compiler(monkeypatch):

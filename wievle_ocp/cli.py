@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -245,89 +244,10 @@ def _cmd_bench_ekf(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- MPC bench
-class _StepLog:
-    """Pass-through controller recording the iterations of every step."""
-
-    def __init__(self, controller: object) -> None:
-        self.inner, self.name, self.dt = controller, controller.name, controller.dt
-        self.iterations: list[int] = []
-
-    def reset(self, x0: np.ndarray) -> None:
-        self.inner.reset(x0)
-
-    def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        cmd = self.inner.step(t, x_hat, reference)
-        self.iterations.append(self.inner.last_iterations)
-        return cmd
-
-
-def _bench_observer(params: object, dt: float, states: np.ndarray, thrust: np.ndarray
-                    ) -> dict[str, float]:
-    """Time of one disturbance-observer step (update + record) along a logged run [us]."""
-    from controllers.disturbance import DisturbanceObserver
-
-    observer = DisturbanceObserver(params, dt, 1.0)
-    us = []
-    for x, t in zip(states, thrust, strict=True):
-        tic = time.perf_counter()
-        observer.update(x)
-        observer.record(x, t)
-        us.append((time.perf_counter() - tic) * 1e6)
-    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95))}
-
-
 def _cmd_bench_mpc(args: argparse.Namespace) -> int:
-    from controllers import LinearMPC, LQRController, NonlinearMPC
-    from controllers.mpc_config import load_mpc_config
-    from wievle_ocp.simulate import simulate
+    from studies.mpc_bench import run
 
-    scenario = load_scenario("pose-fig35")
-    params = scenario.vehicle_params()
-    config = load_mpc_config(params.name)
-    if args.osqp_eps is not None:
-        if not (math.isfinite(args.osqp_eps) and args.osqp_eps > 0.0):
-            print(f"error: --osqp-eps: must be a positive number, got {args.osqp_eps}",
-                  file=sys.stderr)
-            return 2
-        config = replace(config, osqp_eps=args.osqp_eps)
-    env, dt_lqr = scenario.environment, 1.0 / scenario.controller_hz
-    builders = {"nmpc": lambda: NonlinearMPC(params, config, env),
-                "nmpc-rt": lambda: NonlinearMPC(params, config, env, real_time=True),
-                "nmpc-6dof-rt": lambda: NonlinearMPC(params, replace(config, dof=6), env,
-                                                     real_time=True),
-                "mpc-linear": lambda: LinearMPC(params, config, env),
-                "lqr": lambda: LQRController(params, dt_lqr, config)}
-    print(f"bench mpc: '{scenario.name}' ({scenario.duration:.0f} s), horizon {config.horizon}"
-          f" steps, dt {config.dt_s} s (lqr at {scenario.controller_hz:.0f} Hz), "
-          f"OSQP tolerance {config.osqp_eps:g}")
-    print(f"  {'variant':12s} {'median ms':>10s} {'p95 ms':>8s} {'max ms':>8s} "
-          f"{'iter median':>12s}  statuses")
-    report: dict[str, object] = {"horizon": config.horizon, "dt": config.dt_s}
-    mpc_run = None
-    for name, build in builders.items():
-        log = _StepLog(build())
-        result = simulate(scenario, log)
-        if name == "nmpc-rt":       # a log at the MPC rate for the observer's timing
-            mpc_run = result
-        ms = result.controller_time_s * 1e3
-        row = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-               "max_ms": float(ms.max()),
-               "iterations_median": float(np.median(log.iterations))}
-        report[name] = row
-        print(f"  {name:12s} {row['median_ms']:10.3f} {row['p95_ms']:8.3f} "
-              f"{row['max_ms']:8.3f} {row['iterations_median']:12.0f}  "
-              f"{dict(log.inner.status_counts)}")
-    print("  iterations: SQP (nmpc, nmpc-rt, nmpc-6dof-rt), OSQP ADMM (mpc-linear), none (lqr)")
-    every = max(1, round(config.dt_s * scenario.controller_hz))   # log rate -> MPC rate
-    report["observer"] = _bench_observer(params, config.dt_s, mpc_run.x[::every],
-                                         mpc_run.thrust_cmd[::every])
-    r = report["observer"]
-    print(f"  disturbance observer (part of every time above): median {r['median_us']:.1f} us, "
-          f"p95 {r['p95_us']:.1f} us per step")
-    if args.json:
-        from wievle_ocp.results import atomic_write_text
-
-        atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
+    run(args.osqp_eps, cold=not args.no_cold, json_path=args.json)
     return 0
 
 
@@ -442,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.add_argument("--osqp-eps", type=float, help="mpc: OSQP tolerance instead of the "
                    "preset's (controllers/mpc/<preset>.toml)")
+    p.add_argument("--no-cold", action="store_true", help="mpc: skip the construction "
+                   "timings (a cold one compiles every variant: minutes)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("report", help="analysis reports")
