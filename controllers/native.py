@@ -303,14 +303,8 @@ def build_library(problem: NativeProblem) -> Path:
     with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
         folder = Path(tmp)
         write_sources(problem, folder)
-        osqp_dir = folder / "osqp"
-        includes = [f"-I{folder}", *osqp_includes(osqp_dir)]
-        osqp_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [osqp_dir / "osqp_configure.h"]
-        own_headers = sorted(folder.glob("*.h")) + sorted(osqp_dir.glob("*workspace.h"))
-        jobs = [(folder / "wv_model.c", [], MODEL_CFLAGS)]
-        jobs += [(source, osqp_headers, CFLAGS) for source in osqp_sources(osqp_dir)]
-        jobs += [(folder / name, own_headers + osqp_headers, CFLAGS)
-                 for name in ("wievle_ctrl.c", "wv_data.c")]
+        includes = [f"-I{folder}", *osqp_includes(folder / "osqp")]
+        jobs = compile_jobs(folder)
 
         def compile_one(job: tuple[Path, list[Path], tuple[str, ...]]) -> Path:
             source, headers, flags = job
@@ -328,6 +322,20 @@ def build_library(problem: NativeProblem) -> Path:
         _run([cc, "-shared", *map(str, objects), "-o", str(target), "-lm"])
         os.replace(target, library)
     return library
+
+
+def compile_jobs(folder: Path) -> list[tuple[Path, list[Path], tuple[str, ...]]]:
+    """(source, headers it includes, flags) of every C file of a folder written by
+    :func:`write_sources` (the Makefile of ``wievle export`` compiles the same)."""
+    osqp_dir = folder / "osqp"
+    osqp_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [osqp_dir / "osqp_configure.h"]
+    own_headers = sorted(folder.glob("wv*.h")) + [folder / "wievle_ctrl.h"] + sorted(
+        osqp_dir.glob("*workspace.h"))
+    jobs = [(folder / "wv_model.c", [], MODEL_CFLAGS)]
+    jobs += [(source, osqp_headers, CFLAGS) for source in osqp_sources(osqp_dir)]
+    jobs += [(folder / name, own_headers + osqp_headers, CFLAGS)
+             for name in ("wievle_ctrl.c", "wv_data.c")]
+    return jobs
 
 
 def object_path(source: Path, headers: list[Path], flags: tuple[str, ...]) -> Path:

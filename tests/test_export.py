@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from controllers.horizon import HorizonController
-from controllers.native import MODEL_CFLAGS, library_path, object_path
+from controllers.native import compile_jobs, library_path, object_path
 from wievle_ocp.export import ExportRequest, build_controller, export
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario
@@ -52,14 +52,16 @@ class Recorder:
 
 
 def build(request: ExportRequest, folder: Path, full: bool) -> Path:
-    """Export and ``make``; unless ``full``, the shooting map's object (the slow one, the
-    same text, flags and compiler) is taken from the library build's cache."""
+    """Export and ``make``. Unless ``full``, the objects the Python controller's library
+    was linked from (the same text, flags and compiler: controllers/native.py) are put
+    where make expects them, so make compiles the example program and links."""
     export(request, folder)
     if not full:
-        cached = object_path(folder / "wv_model.c", [], MODEL_CFLAGS)
-        if cached.is_file():
-            shutil.copyfile(cached, folder / "wv_model.o")
-            (folder / "wv_model.o").touch()
+        for source, headers, flags in compile_jobs(folder):
+            cached = object_path(source, headers, flags)
+            if cached.is_file():
+                shutil.copyfile(cached, source.with_suffix(".o"))
+                source.with_suffix(".o").touch()
     subprocess.run(["make", "-j2", "-C", str(folder)], check=True, capture_output=True)
     return folder / "wievle_ctrl_example"
 
@@ -89,9 +91,11 @@ CASES = [(c, s) for s in ("pose-fig35", "mpc-corridor")
 @pytest.mark.parametrize(("controller", "scenario"), CASES)
 def test_the_export_returns_the_python_controllers_thrusts(controller, scenario, tmp_path):
     request = ExportRequest(controller, scenario=scenario)
-    program = build(request, tmp_path / "export",
-                    full=(controller, scenario) == ("nmpc-rt", "pose-fig35"))
     recorder, result = fly(request)
+    # one case builds from nothing (mpc-linear: its generated model, the observer's
+    # step, compiles in seconds; the shooting maps take half a minute to a minute)
+    program = build(request, tmp_path / "export",
+                    full=(controller, scenario) == ("mpc-linear", "pose-fig35"))
     out = run_example(program, np.array(recorder.lines), "--fail",
                       ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)
@@ -117,8 +121,8 @@ def test_the_export_returns_the_python_controllers_thrusts(controller, scenario,
 @pytest.mark.parametrize("controller", ["nmpc-rt", "mpc-linear"])
 def test_the_export_with_a_dead_thruster(controller, tmp_path):
     request = ExportRequest(controller, scenario="pose-fig35")
-    program = build(request, tmp_path / "export", full=False)
     recorder, _ = fly(request, health=DEAD)
+    program = build(request, tmp_path / "export", full=False)
     out = run_example(program, np.array(recorder.lines), "--health", *map(str, DEAD),
                       "--fail", ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)
@@ -131,8 +135,8 @@ def test_the_export_with_a_dead_thruster(controller, tmp_path):
 
 def test_bad_input_is_refused_and_leaves_the_controller_usable(tmp_path):
     request = ExportRequest("nmpc-rt", scenario="pose-fig35")
-    program = build(request, tmp_path / "export", full=False)
     lines = np.array(fly(request)[0].lines[:40])
+    program = build(request, tmp_path / "export", full=False)
     bad_state, bad_yaw = lines[10].copy(), lines[20].copy()
     bad_state[5] = np.nan                    # theta
     bad_yaw[16] = 90.0                       # a yaw reference in degrees
