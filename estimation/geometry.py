@@ -18,19 +18,9 @@ import numpy as np
 # euler_to_rot and wrap_angle are the filter's names for the one definition in
 # models.rotations (estimation.sensors and estimation.navigation import them from here).
 from models.rotations import body_to_ned as euler_to_rot  # noqa: F401
-from models.rotations import rot_z, wrap_angle  # noqa: F401
+from models.rotations import rot_z, skew, wrap_angle  # noqa: F401
 
 _SMALL = 1e-9
-
-
-def skew(a: np.ndarray) -> np.ndarray:
-    """S(a) with S(a) b = a x b, for a of shape (..., 3) (Fossen 2021 eq. 2.9)."""
-    a = np.asarray(a, dtype=float)
-    out = np.zeros(a.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -a[..., 2], a[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = a[..., 2], -a[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -a[..., 1], a[..., 0]
-    return out
 
 
 def rot_exp(a: np.ndarray) -> np.ndarray:

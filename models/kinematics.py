@@ -7,26 +7,19 @@ symbolic model, the linearisation, the EKF and numerical checks.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
-from models.rotations import body_to_ned_rows
-
-
-def skew(a: ca.SX) -> ca.SX:
-    """Skew-symmetric matrix S(a) with S(a) b = a x b (Fossen 2021 eq. 2.9)."""
-    return ca.vertcat(
-        ca.horzcat(0, -a[2], a[1]),
-        ca.horzcat(a[2], 0, -a[0]),
-        ca.horzcat(-a[1], a[0], 0),
-    )
+# skew, S(a) b = a x b (Fossen 2021 eq. 2.9), is defined with the rotations.
+from models.rotations import body_to_ned, skew  # noqa: F401
 
 
 def rotation_matrix(phi: ca.SX, theta: ca.SX, psi: ca.SX) -> ca.SX:
-    """R_b^n(Theta): body {B} to NED {E} rotation, zyx convention (Fossen 2021 eq. 2.18).
-
-    The CasADi matrix of :func:`models.rotations.body_to_ned_rows`, which holds the formula. Its
-    transpose is the matrix the thesis prints in eqs. 7 and 9.
+    """R_b^n(Theta): body {B} to NED {E} rotation, zyx convention (Fossen 2021 eq. 2.18),
+    as a CasADi matrix whatever the arguments (:func:`models.rotations.body_to_ned` holds
+    the formula). Its transpose is the matrix the thesis prints in eqs. 7 and 9.
     """
-    return ca.vertcat(*(ca.horzcat(*row) for row in body_to_ned_rows(phi, theta, psi)))
+    R = body_to_ned(phi, theta, psi)
+    return ca.DM(R) if isinstance(R, np.ndarray) else R
 
 
 def euler_rate_matrix(phi: ca.SX, theta: ca.SX) -> ca.SX:

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from models.rotations import skew
 from models.validation import Fields, InputError, did_you_mean, read_toml
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
@@ -246,7 +247,7 @@ class VehicleParams:
         """
         m = self.rigid_body_mass_kg
         r_g = np.asarray(self.mass.cg_m) * self.mass.dry_mass_kg / m
-        S = _skew(r_g)
+        S = skew(r_g)
         out = np.zeros((6, 6))
         out[:3, :3] = m * np.eye(3)
         out[:3, 3:] = -m * S
@@ -276,10 +277,6 @@ class VehicleParams:
         d = self.drag
         r = self.hull.radius_m
         return 0.5 * self.hydrostatics.rho_kg_m3 * d.moment_coefficient * r**3 * d.moment_area_m2
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 # --------------------------------------------------------------------------- loading

@@ -78,11 +78,26 @@ def down_in_body(phi: Any, theta: Any) -> tuple[Any, Any, Any]:
     return (-sin(theta), cos(theta) * sin(phi), cos(theta) * cos(phi))
 
 
-def body_to_ned(phi: Any, theta: Any, psi: Any) -> np.ndarray:
-    """R_b^n as a NumPy matrix (..., 3, 3), broadcast over the angles' shape [rad]
-    (Fossen 2021 eq. 2.18; :func:`models.kinematics.rotation_matrix` is the CasADi form)."""
-    rows = body_to_ned_rows(phi, theta, psi)
+def _matrix(rows: tuple[tuple[Any, ...], ...]) -> Any:
+    """The matrix of ``rows``: CasADi when an entry is a CasADi value, else NumPy
+    (..., n, m) broadcast over the entries' shapes."""
+    if any(isinstance(e, _CASADI) for row in rows for e in row):
+        return ca.vertcat(*(ca.horzcat(*row) for row in rows))
     return np.stack([np.stack(np.broadcast_arrays(*row), axis=-1) for row in rows], axis=-2)
+
+
+def body_to_ned(phi: Any, theta: Any, psi: Any) -> Any:
+    """R_b^n as a matrix (Fossen 2021 eq. 2.18): CasADi (3, 3) for symbols, else NumPy
+    (..., 3, 3) broadcast over the angles' shape [rad]."""
+    return _matrix(body_to_ned_rows(phi, theta, psi))
+
+
+def skew(a: Any) -> Any:
+    """S(a) with S(a) b = a x b (Fossen 2021 eq. 2.9): CasADi (3, 3) for a symbol, else
+    NumPy (..., 3, 3) for a of shape (..., 3)."""
+    if not isinstance(a, _CASADI):
+        a = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    return _matrix(((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0)))
 
 
 def rot_z(psi: float) -> np.ndarray:

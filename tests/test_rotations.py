@@ -67,3 +67,14 @@ def test_yaw_rotations_match_scipy_and_invert_each_other(psi):
     assert np.allclose(yaw_to_ned(psi, *v), Rz[0:2, 0:2] @ v, atol=1e-12)
     assert np.allclose(ned_to_yaw(psi, *v), Rz[0:2, 0:2].T @ v, atol=1e-12)
     assert np.allclose(ned_to_yaw(psi, *yaw_to_ned(psi, *v)), v, atol=1e-12)
+
+
+def test_skew_is_the_cross_product_for_arrays_and_casadi():
+    from models.rotations import skew
+
+    a, b = RNG.normal(size=(6, 3)), RNG.normal(size=3)
+    assert np.allclose(np.einsum("nij,j->ni", skew(a), b), np.cross(a, b), atol=1e-12)
+    assert np.allclose(skew(a[0]) @ b, np.cross(a[0], b), atol=1e-12)
+    s = ca.SX.sym("a", 3)
+    f = ca.Function("S", [s], [skew(s)])
+    assert np.allclose(np.asarray(f(a[0])) @ b, np.cross(a[0], b), atol=1e-12)
