@@ -347,3 +347,35 @@ def test_the_6dof_prediction_keeps_depth_on_the_physical_vehicle():
         assert final_errors(result)[0] < 0.05, name
         depth[name] = np.abs(result.x[:, 2] - result.reference[:, 2]).max()
     assert depth["nmpc-6dof-rt"] < 0.15 < 0.5 < depth["nmpc-rt"], depth
+
+
+def test_the_c_steps_observer_is_the_python_observer():
+    """The MPCs' disturbance observer runs inside their C step (controllers/native); the
+    LQR's is the Python class. Fed the states and thrusts of an nmpc-rt run against a
+    current, the Python observer must give the estimate the C step held after each step
+    (1e-9 N: the same arithmetic up to the order of a 4x4 solve)."""
+    sc = load_scenario("mpc-current")
+    params = sc.vehicle_params()
+    ctrl = NonlinearMPC(params, None, sc.environment, real_time=True)
+    log: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    class Tap:
+        name, dt = ctrl.name, ctrl.dt
+
+        def reset(self, x0: np.ndarray) -> None:
+            ctrl.reset(x0)
+
+        def step(self, t: float, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+            thrust = ctrl.step(t, x, ref)
+            log.append((x.copy(), thrust, ctrl.disturbance_estimate))
+            return thrust
+
+    simulate(sc, Tap())
+    observer = DisturbanceObserver(params, ctrl.dt, ctrl.config.disturbance_time_s)
+    python = []
+    for x, thrust, _ in log:
+        python.append(observer.update(x).copy())
+        observer.record(x, thrust)
+    c_estimates = np.array([d for _, _, d in log])
+    assert np.abs(c_estimates[-1]).max() > 1.0          # the current is felt
+    np.testing.assert_allclose(c_estimates, np.array(python), rtol=0.0, atol=1e-9)
