@@ -392,6 +392,7 @@ class NativeStep:
                                             ctypes.c_int, _D]
         lib.wievle_ctrl_overrun.argtypes = [ctypes.c_void_p, _D]
         lib.wievle_ctrl_info.argtypes = [ctypes.c_void_p, _I, _I, _I, _D]
+        lib.wievle_ctrl_timing.argtypes = [ctypes.c_void_p, _D, _D]
         lib.wievle_ctrl_plan.argtypes = [ctypes.c_void_p, _D, _I]
         lib.wievle_ctrl_disturbance.argtypes = [ctypes.c_void_p, _D]
         self.horizon = int(lib.wievle_ctrl_horizon())
@@ -445,6 +446,12 @@ class NativeStep:
         self._lib.wievle_ctrl_info(self._handle, ctypes.byref(s), ctypes.byref(i),
                                    ctypes.byref(q), ctypes.byref(self._ms))
         return STATUS_NAMES[s.value], i.value, q.value, self._ms.value
+
+    def timing(self) -> tuple[float, float]:
+        """(model evaluations, QP solves) of the last step [ms]."""
+        model, qp = ctypes.c_double(), ctypes.c_double()
+        self._lib.wievle_ctrl_timing(self._handle, ctypes.byref(model), ctypes.byref(qp))
+        return model.value, qp.value
 
     def plan(self) -> tuple[np.ndarray | None, int]:
         """(plan (N, 4) [N] or None when the hover trim is in effect, index applied)."""

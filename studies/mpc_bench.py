@@ -42,6 +42,8 @@ class StepLog:
         self.inner, self.name, self.dt = controller, controller.name, controller.dt
         self.iterations: list[int] = []
         self.inside_ms: list[float] = []
+        self.model_ms: list[float] = []
+        self.qp_ms: list[float] = []
 
     def reset(self, x0: np.ndarray) -> None:
         self.inner.reset(x0)
@@ -50,6 +52,10 @@ class StepLog:
         cmd = self.inner.step(t, x_hat, reference)
         self.iterations.append(getattr(self.inner, "last_iterations", 0))
         self.inside_ms.append(getattr(self.inner, "last_solve_ms", math.nan))
+        native = getattr(self.inner, "_native", None)
+        model, qp = native.timing() if native is not None else (math.nan, math.nan)
+        self.model_ms.append(model)
+        self.qp_ms.append(qp)
         return cmd
 
 
@@ -129,6 +135,9 @@ def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None 
                    "max_ms": float(ms.max()),
                    "inside_c_median_ms": float(np.nanmedian(log.inside_ms))
                    if name != "lqr" else None,
+                   "model_median_ms": float(np.nanmedian(log.model_ms))
+                   if name != "lqr" else None,
+                   "qp_median_ms": float(np.nanmedian(log.qp_ms)) if name != "lqr" else None,
                    "iterations_median": float(np.median(log.iterations)),
                    "maxiter_fraction": counts.get("maxiter", 0) / steps,
                    "construct_cold_s": cold_s, "construct_warm_s": warm_s,
@@ -136,12 +145,15 @@ def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None 
             report[name] = row
             inside = "-" if row["inside_c_median_ms"] is None else \
                 f"{row['inside_c_median_ms']:.3f}"
+            split = "" if row["model_median_ms"] is None else \
+                f" (model {row['model_median_ms']:.3f}, QP {row['qp_median_ms']:.3f})"
             print(f"  {name:12s} {row['median_ms']:9.3f} {row['p95_ms']:7.3f} "
                   f"{row['max_ms']:7.2f} {inside:>8s} {row['iterations_median']:5.0f} "
-                  f"{row['maxiter_fraction']:8.1%} {cold_s:7.1f} {warm_s:7.2f}  {counts}")
-    print("  iterations: SQP (nmpc*), OSQP ADMM (mpc-linear), none (lqr); maxiter: share of "
-          "steps at the SQP iteration limit; cold/warm: construction in a fresh process with "
-          "an empty / the filled compile cache")
+                  f"{row['maxiter_fraction']:8.1%} {cold_s:7.1f} {warm_s:7.2f}  {counts}{split}")
+    print("  in C: the step inside the compiled code (model: shooting map, Jacobians and "
+          "observer; QP: OSQP with its updates; medians); iterations: SQP (nmpc*), OSQP ADMM "
+          "(mpc-linear), none (lqr); maxiter: share of steps at the SQP iteration limit; "
+          "cold/warm: construction in a fresh process with an empty / the filled compile cache")
     every = max(1, round(config.dt_s * scenario.controller_hz))   # log rate -> MPC rate
     assert mpc_run is not None
     report["observer"] = observer_us(scenario.vehicle_params(), config.dt_s,

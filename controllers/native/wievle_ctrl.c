@@ -46,7 +46,7 @@ struct wievle_ctrl {
   double before_plan[WV_N * NU], before_x[12];
   /* statistics */
   int status, iterations, qp_iterations;
-  double solve_ms;
+  double solve_ms, model_ms, qp_ms;        /* the step, its model evaluations, its QPs */
   /* CasADi work memory */
   casadi_int *iw;
   double *w;
@@ -114,7 +114,9 @@ static void observer_update(wievle_ctrl *c, const double x_hat[12]) {
   double predicted[8], J[16];   /* J: d nu+ / d T, column-major (CasADi) */
   c->arg[0] = c->obs_x; c->arg[1] = c->obs_T; c->arg[2] = c->d_hat;
   c->res[0] = predicted; c->res[1] = J;
+  double tic = now_ms();
   wv_obs(c->arg, c->res, c->iw, c->w, 0);
+  c->model_ms += now_ms() - tic;
   double nu_error[4];
   for (int i = 0; i < 4; ++i) nu_error[i] = x_hat[DOF4[4 + i]] - predicted[4 + i];
   /* d enters as the body wrench B4 T does: d nu+ / d d_body = J B4^-1 */
@@ -208,11 +210,26 @@ static void matrix_values(const double *A, const double *B, const double *G, dou
   for (int i = 0; i < WV_NA; ++i) Ax[i] = v[wv_perm[i]];
 }
 
+static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                          const double *Ax, const double *Px, const double *z_warm,
+                          const double *y_warm, double *z_out, double *y_out, int *iters,
+                          double *l_c, double *u_c);
+
 /* One QP solve warm-started at (z, y) when there is one; returns 1 on success. */
 static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
                     const double *Ax, const double *Px, const double *z_warm,
                     const double *y_warm, double *z_out, double *y_out, int *iters) {
   static double l_c[WV_NROWS], u_c[WV_NROWS];
+  double tic = now_ms();
+  int ok = qp_solve_timed(c, q, lo, hi, Ax, Px, z_warm, y_warm, z_out, y_out, iters, l_c, u_c);
+  c->qp_ms += now_ms() - tic;
+  return ok;
+}
+
+static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                          const double *Ax, const double *Px, const double *z_warm,
+                          const double *y_warm, double *z_out, double *y_out, int *iters,
+                          double *l_c, double *u_c) {
   OSQPSolver *s = &wv_solver;
   for (int i = 0; i < WV_NROWS; ++i) {   /* OSQP's infinity, as its Python interface does */
     l_c[i] = fmax(lo[i], -OSQP_INFTY);
@@ -268,12 +285,14 @@ static void eval_stages(wievle_ctrl *c, int jac, const double *x0, const double 
   for (int k = 0; k < WV_N; ++k) memcpy(ds + 4 * k, c->d_hat, sizeof(double) * 4);
   c->arg[0] = xs; c->arg[1] = z + U0; c->arg[2] = ds;
   c->res[0] = F;
+  double tic = now_ms();
   if (jac) {
     c->res[1] = A; c->res[2] = B; c->res[3] = F0;
     wv_F_jac(c->arg, c->res, c->iw, c->w, 0);
   } else {
     wv_F_val(c->arg, c->res, c->iw, c->w, 0);
   }
+  c->model_ms += now_ms() - tic;
 }
 
 static void residual(const double *z, const double *z_ref, double ref_yaw, double *rho) {
@@ -682,6 +701,7 @@ int wievle_ctrl_step_ex(wievle_ctrl *c, double t, const double x[12], const doub
     return bad;
   }
   double tic = now_ms();
+  c->model_ms = c->qp_ms = 0.0;
   double ref[4];
   memcpy(ref, ref_in, sizeof ref);
   /* offset-free: the disturbance estimate enters the prediction, and the effort cost is
@@ -739,6 +759,11 @@ void wievle_ctrl_info(const wievle_ctrl *c, int *status, int *iterations, int *q
   *iterations = c->iterations;
   *qp_iterations = c->qp_iterations;
   *solve_ms = c->solve_ms;
+}
+
+void wievle_ctrl_timing(const wievle_ctrl *c, double *model_ms, double *qp_ms) {
+  *model_ms = c->model_ms;
+  *qp_ms = c->qp_ms;
 }
 
 int wievle_ctrl_plan(const wievle_ctrl *c, double *plan, int *index) {

@@ -58,6 +58,9 @@ void wievle_ctrl_overrun(wievle_ctrl *c, double T[4]);
 /* Status (enum above), SQP (or QP) iterations, QP solver iterations, solve time [ms]. */
 void wievle_ctrl_info(const wievle_ctrl *c, int *status, int *iterations, int *qp_iterations,
                       double *solve_ms);
+/* Of the last step's time [ms]: the generated model's evaluations (shooting map and its
+   Jacobians, observer) and the QP solves (OSQP, with its data updates). */
+void wievle_ctrl_timing(const wievle_ctrl *c, double *model_ms, double *qp_ms);
 /* The plan in effect (horizon x 4 thrusts [N], row-major) and the index applied; returns
    0 when the hover trim is in effect (no plan). */
 int  wievle_ctrl_plan(const wievle_ctrl *c, double *plan, int *index);
