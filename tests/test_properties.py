@@ -48,7 +48,7 @@ def check_random_scenario(seed, controller, duration_s):
     raw = random_scenario(np.random.default_rng(seed), controller, duration_s)
     result, told = run_random(raw, f"random-{seed}")
     steps, violations = thrust_violations(result, raw, told)
-    assert steps == round(duration_s / (result.t[1] - result.t[0]))
+    assert steps == round(raw["duration"] / (result.t[1] - result.t[0]))
     assert violations == 0, raw
     assert np.isfinite(result.x).all()
 
@@ -58,6 +58,13 @@ def check_random_scenario(seed, controller, duration_s):
 @given(seed=SEEDS)
 def test_any_valid_scenario_runs_within_the_thrust_bounds(controller, seed):
     check_random_scenario(seed, controller, 1.0)
+
+
+@pytest.mark.xfail(strict=True, raises=ZeroDivisionError, reason="controllers/cascade.py "
+                   "first_crossing divides by b + copysign(root, c) = 0 (found by wievle bench "
+                   "reliability: pid, thesis, velocity reference, thruster 3 at health 0.5)")
+def test_random_scenario_574_pid():
+    check_random_scenario(574, "pid", None)      # the bench's draw (duration 3.5 s)
 
 
 @pytest.mark.campaign
