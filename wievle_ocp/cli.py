@@ -116,6 +116,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         print(f"estimator {est['kind']} ({est['suite']}, {est['imu']}, gps {est['gps']}): "
               f"position error rms {est['position_error_rms_m']:.3g} m, "
               f"rejections {est['rejections']}")
+    for event in metrics.get("failsafe", {}).get("events", []):
+        print(f"failsafe: t = {event['t']:.2f} s {event['reason']} ({event['detail']}): "
+              f"{event['action']}")
     print(f"wrote {out}/ (timeseries.csv, timeseries.npz, metrics.json, *.png)")
     if args.tlog:
         from identification.tlog import write_tlog

@@ -172,7 +172,7 @@ class FailsafeEvent:
     reason : str
         One of ``REASONS``, or "seabed" (the seabed guard capped the heave demand).
     detail : str
-        E.g. "sigma_xy 3.02 m > 3 m", "compass".
+        E.g. "3.002 m > 3 m" (sigma_xy), "compass" (divergence), "depth" (sensor_lost).
     action : str
         What the vehicle did: the behaviour, "none" (``off``, or already tripped) or
         "heave capped".
@@ -266,9 +266,9 @@ class NavigationFailsafe:
         if lost:
             out.append(("sensor_lost", ", ".join(lost)))
         if health.sigma_xy_m > c.sigma_xy_m:
-            out.append(("sigma_xy", f"{health.sigma_xy_m:.3g} m > {c.sigma_xy_m:g} m"))
+            out.append(("sigma_xy", f"{health.sigma_xy_m:.4g} m > {c.sigma_xy_m:g} m"))
         if health.sigma_z_m > c.sigma_z_m:
-            out.append(("sigma_z", f"{health.sigma_z_m:.3g} m > {c.sigma_z_m:g} m"))
+            out.append(("sigma_z", f"{health.sigma_z_m:.4g} m > {c.sigma_z_m:g} m"))
         return out
 
     def check(self, t: float, health: NavHealth, x_hat: np.ndarray) -> bool:
