@@ -237,13 +237,22 @@ def eq43_yaw_command(psi_cmd: float) -> float:
     return psi_cmd
 
 
-def first_crossing(a: float, b: float, c: float) -> float:
-    """Smallest s > 0 with a s^2 + b s = c, for a, b, c of one sign (a drag that grows with s).
+def first_crossing(a: float, b: float, c: float, upper: bool) -> float:
+    """Smallest s >= 0 at which the load f(s) = a s^2 + b s passes the bound c: upwards
+    (``upper``, c >= 0) or downwards (c <= 0), for a load that starts at f(0) = 0 on the
+    allowed side and is past the bound at s = 1.
 
-    Written as 2c / (b + sign(c) sqrt(b^2 + 4ac)), which stays exact when a or b is 0.
+    For c != 0 the root 2c / (b + sign(c) sqrt(b^2 + 4ac)), which stays exact when a or b
+    is 0. For c = 0 (a thruster whose trim already uses its whole range, e.g. at reduced
+    health) the load starts on the bound: it passes it at once when its slope b points
+    past it (or is 0), else at its other root -b/a, in (0, 1) since f(1) is past.
     """
-    root = math.sqrt(max(b * b + 4.0 * a * c, 0.0))
-    return 2.0 * c / (b + math.copysign(root, c))
+    if c != 0.0:
+        root = math.sqrt(max(b * b + 4.0 * a * c, 0.0))
+        return 2.0 * c / (b + math.copysign(root, c))
+    if (b >= 0.0) if upper else (b <= 0.0):
+        return 0.0
+    return -b / a
 
 
 def _inner_loop(gains: CascadeGains, dt: float) -> list[PID]:
@@ -445,9 +454,9 @@ class PIDCascade:
             lo_i = margin * min(t_lo - ff, 0.0)
             load = sigma * (ai * sigma + bi)
             if load > hi_i:
-                sigma = first_crossing(ai, bi, hi_i)
+                sigma = first_crossing(ai, bi, hi_i, upper=True)
             elif load < lo_i:
-                sigma = first_crossing(ai, bi, lo_i)
+                sigma = first_crossing(ai, bi, lo_i, upper=False)
         return s * sigma
 
     def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:

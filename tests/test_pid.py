@@ -20,6 +20,7 @@ from controllers.cascade import (
 )
 from controllers.pid import PID, PIDGains
 from models.params import load_params
+from models.trim import trim
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
@@ -161,11 +162,45 @@ def test_eq43_switch():
 
 
 @pytest.mark.parametrize(("a", "b", "c"), [(2.0, 0.0, 0.5), (0.0, 3.0, 1.5), (1.0, 1.0, 0.5),
-                                           (-1.0, -1.0, -0.5)])
+                                           (-1.0, -1.0, -0.5), (2.0, -1.0, 0.0),
+                                           (-2.0, 1.0, 0.0), (3.0, -1.0, 0.5)])
 def test_first_crossing_solves_the_load_equation(a, b, c):
-    s = first_crossing(a, b, c)
-    assert 0.0 < s <= 1.0
-    assert a * s * s + b * s == pytest.approx(c)
+    """The first s at which f(s) = a s^2 + b s passes c, against the roots of a s^2 + b s - c
+    (numpy.roots) and a fine grid of f: f is on the allowed side of c before s, at c at s.
+    c = 0 with f dipping to the allowed side first (a thruster trimmed at its limit whose
+    load the command relieves) crosses at -b/a."""
+    upper = a + b > c                                   # f(1) is past c upwards
+    s = first_crossing(a, b, c, upper)
+    assert 0.0 < s < 1.0
+    roots = [r.real for r in np.roots([a, b, -c]) if abs(r.imag) < 1e-12 and r.real > 1e-12]
+    assert s == pytest.approx(min(roots), rel=1e-12)
+    before = np.linspace(0.0, s, 1001)[1:-1]
+    f = a * before**2 + b * before
+    assert np.all(f <= c) if upper else np.all(f >= c)
+
+
+@pytest.mark.parametrize(("a", "b", "upper"), [(1.0, 0.5, True), (2.0, 0.0, True),
+                                               (-1.0, -0.5, False), (-2.0, 0.0, False)])
+def test_first_crossing_is_zero_for_a_load_that_starts_on_its_bound_and_leaves_at_once(
+        a, b, upper):
+    """c = 0 and the slope b (or the curvature, with b = 0) points past it: no command can
+    be scaled in, s = 0 (it divided by zero here: wievle bench reliability, pid, a thruster
+    at health 0.5 whose hover trim exceeds its range)."""
+    assert first_crossing(a, b, 0.0, upper) == 0.0
+
+
+def test_the_pid_commands_a_vehicle_with_a_thruster_trimmed_at_its_limit():
+    """thesis, thruster 3 at health 0.5: its hover trim (41 N) is beyond its half range
+    (26.6 N), so its margin is 0 and the command scale must still come out in [0, 1]."""
+    params = load_params("thesis")
+    cascade = PIDCascade(params, DT, "velocity")
+    cascade.set_health(np.array([1.0, 1.0, 0.5, 1.0]))
+    x = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    for ref in ([0.3, 0.0, 0.0, 0.0], [-0.3, 0.2, 0.1, 0.3], [0.0, 0.0, -0.2, -0.5]):
+        t = cascade.step(0.0, x, np.array(ref))
+        assert np.all(np.isfinite(t))
+        scale = cascade.command_scale(tuple(ref), trim(params).thrust.tolist())
+        assert 0.0 <= scale <= 1.0
 
 
 def test_thesis_error_rotation_is_earth_to_body():
