@@ -315,6 +315,9 @@ class _Loop:
         Controller health: a non-finite estimate (the controller is not called), a
         non-finite command or one outside the health box never reaches the output layer;
         the safe command (:meth:`_safe_command`) acts instead and the reason is counted.
+        Vehicle failsafes (:mod:`wievle_ocp.failsafe`): once the navigation failsafe has
+        tripped, its behaviour flies instead of the controller (status "failsafe-hold", ...);
+        the seabed guard caps the heave demand of whichever command it is.
         """
         ctrl, x = self.controller, self.plant.x
         self.x_log[k] = x
@@ -362,7 +365,8 @@ class _Loop:
             self.invalid_reasons[reason] += 1
             cmd = self._safe_command()
         if self.reports_status:
-            self.status_log[k] = ctrl.last_status
+            self.status_log[k] = (f"failsafe-{self.scenario.failsafe.behaviour}" if flown
+                                  else ctrl.last_status)
         steps = math.ceil(delay / self.sched.plant_dt - 1e-9)
         self.delay_s[k] = steps * self.sched.plant_dt
         self.cmd_log[k] = cmd
