@@ -42,7 +42,7 @@ def velocity_bounds(params: VehicleParams) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _velocity_bounds(params: VehicleParams) -> tuple[float, float, float, float]:
-    speeds = attainable_wrench(params, trim(params, HOVER_DEPTH_M)).steady_speed
+    speeds = attainable_wrench(params, trim(params, HOVER_DEPTH_M).require()).steady_speed
     v_max = 2.0 * max(speeds["surge"], speeds["sway"], speeds["heave_down"], speeds["heave_up"])
     return v_max, v_max, v_max, 2.0 * speeds["yaw_nm"]
 

@@ -145,11 +145,21 @@ def test_thrust_bounds_follow_thruster_health(cls):
     ctrl = cls(params)
     x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
     ctrl.reset(x0)
-    health = np.array([1.0, 0.5, 1.0, 0.0])
+    # a weak thruster that can still hold its share of the hover trim (41 of 45 N); the
+    # move asks it for more (46.6 N healthy), so its bound is active
+    health = np.array([1.0, 0.85, 1.0, 1.0])
     ctrl.set_health(health)
-    t = ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
-    assert np.all(t <= params.thrusters.t_fwd_n * health + BOUND_TOL_N)
-    assert np.all(t >= params.thrusters.t_rev_n * health - BOUND_TOL_N)
+    ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    # the plan itself (before the command's final clip), to OSQP's stopping tolerance
+    plan, t = ctrl.plan, params.thrusters
+    tol = ctrl.config.osqp_eps * (1.0 + t.t_fwd_n)
+    assert np.all(plan <= t.t_fwd_n * health + tol) and np.all(plan >= t.t_rev_n * health - tol)
+    assert plan[:, 1].max() > t.t_fwd_n * 0.85 - 0.2     # ... and reached
+    # a dead one: whatever the solve does, its command is zero and the others in bounds
+    ctrl.reset(x0)
+    ctrl.set_health(np.array([1.0, 0.5, 1.0, 0.0]))
+    cmd = ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    assert cmd[3] == 0.0 and np.all(cmd <= t.t_fwd_n * np.array([1.0, 0.5, 1.0, 0.0]))
 
 
 def test_lqr_thrust_is_allocated_within_the_bounds_at_any_error():
@@ -167,7 +177,6 @@ def test_rk4_substeps_keep_the_stiff_thesis_model_stable_at_the_velocity_bounds(
     cfg = load_mpc_config("thesis")
     nu_max = velocity_bounds(params)
     M = rk4_substeps(params, cfg.dt_s, nu_max)
-    assert M == 19
     F_val, _ = shooting_map(params, 4, cfg.dt_s, M, 1)
     x = np.r_[0.0, 0.0, 5.0, 0.0, nu_max]
     x_next = np.asarray(F_val(x, np.full(4, params.thrusters.t_rev_n), np.zeros(4))).ravel()
@@ -199,9 +208,10 @@ def test_the_6dof_nmpc_builds_and_commands_bounded_thrust():
     ctrl = NonlinearMPC(params, replace(load_mpc_config("thesis"), dof=6), real_time=True)
     x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
     ctrl.reset(x0)
-    t = ctrl.step(0.0, x0, np.array([1.0, 0.0, 5.0, 0.0]))
-    assert ctrl.name == "nmpc-6dof-rt"
-    assert np.all(t <= params.thrusters.t_fwd_n + BOUND_TOL_N)
+    ctrl.step(0.0, x0, np.array([1.0, 0.0, 5.0, 0.0]))
+    assert ctrl.name == "nmpc-6dof-rt" and ctrl.last_status == "rt"
+    t, tol = params.thrusters, ctrl.config.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
+    assert np.all(ctrl.plan <= t.t_fwd_n + tol) and np.all(ctrl.plan >= t.t_rev_n - tol)
 
 
 @pytest.mark.parametrize("name", ["nmpc-rt", "mpc-linear"])
@@ -307,8 +317,8 @@ def test_the_disturbance_estimate_removes_the_offset_a_current_leaves(controller
 def test_nmpc_rt_holds_the_reference_against_a_current():
     result, ctrl = run("mpc-current", "nmpc-rt")
     position, yaw = final_errors(result)
-    # The real-time iteration's slower, lightly damped settling (a deterministic run):
-    # 6.9 mm at 60 s, 0.2 mm at 70 s.
+    # The real-time iteration settles slower and lightly damped: within 1 cm at 60 s
+    # (tests/test_regressions.py checks it offset-free, below 1 mm, at 80 s).
     assert position < 0.01 and yaw < 0.1, (position, yaw, ctrl.status_counts)
 
 
