@@ -290,3 +290,28 @@ def test_unordered_and_gappy_log(runs: dict[str, Path], tmp_path: Path) -> None:
     log = read_log(path, BASE)
     assert np.all(np.diff(log.t) > 0) and log.duplicates == 1 and log.reordered > 0
     assert segments(log, BASE.hull.radius_m) == [(0, 600), (600, len(log.t))]
+
+
+@pytest.mark.campaign
+def test_pool_campaign_default_design(tmp_path: Path) -> None:
+    """The full-budget version (campaign: ~5 min): `wievle excite` on its defaults (48
+    candidates, every axis, 60 s) for the perturbed parameters and the yaw ones, flown on
+    the perturbed vehicle, identified with `mems` noise: each perturbed parameter within
+    its interval and 5 % (buoyancy 0.1 N), nothing flagged."""
+    fit = [*FIT, "drag.linear_damping[5]"]
+    assert main(["excite", "--preset", "physical", "--fit", *fit, "--duration", "60",
+                 "--out", str(tmp_path / "design")]) == 0
+    design = json.loads((tmp_path / "design" / "expected_ci.json").read_text())
+    assert design["criterion"]["evaluations"] == 48 and design["unidentifiable"] == []
+    csv = _fly_perturbed(tmp_path / "design" / "excitation.toml", tmp_path / "fit")
+    out = tmp_path / "id"
+    assert main(["identify", str(csv), "--preset", "physical", "--fit", *fit,
+                 "--add-noise", "3", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["unidentifiable"] == []
+    for name, truth in TRUTH.items():
+        e = rep["estimates"][name]
+        assert e["ci95_low"] <= truth <= e["ci95_high"], (name, e, truth)
+        assert abs(e["value"] - truth) <= 0.05 * abs(truth), name
+    vol = rep["estimates"]["hydrostatics.displaced_volume_m3"]["value"]
+    assert abs(vol - TRUTH["hydrostatics.displaced_volume_m3"]) * RHO_G < 0.1

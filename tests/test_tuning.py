@@ -185,3 +185,17 @@ def test_shared_penalties_taken_out_of_both() -> None:
     one = ({"total": 1010.0, "wall": 1000.0}, {"total": 4.0, "wall": 0.0})
     assert without_shared_penalties([both, one]) == {"shipped": (8.0 + 1010.0) / 2,
                                                      "candidate": (6.0 + 4.0) / 2}
+
+
+@pytest.mark.campaign
+def test_pid_campaign_default_budget(tmp_path: Path) -> None:
+    """The full-budget version (campaign: ~4 min): `wievle tune pid` on its defaults (60
+    candidates, the default tuning and validation sets): better than shipped on the
+    tuning set, no worse on validation."""
+    out = tmp_path / "pid"
+    assert main(["tune", "pid", "--preset", "physical", "--seed", "0", "--out",
+                 str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["candidates"] == 60
+    assert rep["validation"]["tuned_cost"] <= rep["validation"]["shipped_cost"]
+    assert rep["tuning"]["best_cost"] < rep["tuning"]["shipped_cost"]
