@@ -72,6 +72,23 @@ static void thrust_bounds(const wievle_ctrl *c, double lo[NU], double hi[NU]) {
   }
 }
 
+/* Angle wrapped to (-pi, pi] [rad] (models/rotations.py, wrap_angle). */
+static double wrap_angle(double a) { return atan2(sin(a), cos(a)); }
+
+/* R(psi)^T [x, y] and R(psi) [x, y]: a horizontal vector from NED into the axes of a level
+   vehicle at heading psi, and back (models/rotations.py, ned_to_yaw / yaw_to_ned). */
+static void ned_to_yaw(double psi, double x, double y, double out[2]) {
+  double c = cos(psi), s = sin(psi);
+  out[0] = c * x + s * y;
+  out[1] = -s * x + c * y;
+}
+
+static void yaw_to_ned(double psi, double x, double y, double out[2]) {
+  double c = cos(psi), s = sin(psi);
+  out[0] = c * x - s * y;
+  out[1] = s * x + c * y;
+}
+
 static int all_finite(const double *v, int n) {
   for (int i = 0; i < n; ++i)
     if (!isfinite(v[i])) return 0;
@@ -129,9 +146,9 @@ static void observer_update(wievle_ctrl *c, const double x_hat[12]) {
     }
   double f[4];
   solve4(S, nu_error, f);
-  double psi = 0.5 * (c->obs_x[3] + predicted[3]);   /* mid-step heading */
-  double cs = cos(psi), sn = sin(psi);
-  double force_ned[4] = {cs * f[0] - sn * f[1], sn * f[0] + cs * f[1], f[2], f[3]};
+  double xy[2];
+  yaw_to_ned(0.5 * (c->obs_x[3] + predicted[3]), f[0], f[1], xy);   /* mid-step heading */
+  double force_ned[4] = {xy[0], xy[1], f[2], f[3]};
   for (int i = 0; i < 4; ++i)
     c->d_hat[i] = clip(c->d_hat[i] + WV_OBS_GAIN * force_ned[i], -wv_obs_bound[i],
                        wv_obs_bound[i]);
@@ -481,19 +498,15 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   static double q[WV_NZ], Ax[WV_NA], z_warm[WV_NZ], z_new[WV_NZ], y_new[WV_NROWS];
   static double A[WV_N * 64], B[WV_N * 32];
   double e0[8];
-  double psi4 = x[5], cs = cos(psi4), sn = sin(psi4);
-  double dx = x[0] - ref[0], dy = x[1] - ref[1];
-  e0[0] = cs * dx + sn * dy;
-  e0[1] = -sn * dx + cs * dy;
+  ned_to_yaw(x[5], x[0] - ref[0], x[1] - ref[1], e0);
   e0[2] = x[2] - ref[2];
-  e0[3] = atan2(sin(x[5] - ref[3]), cos(x[5] - ref[3]));
+  e0[3] = wrap_angle(x[5] - ref[3]);
   for (int i = 0; i < 4; ++i) e0[4 + i] = x[DOF4[4 + i]];
   /* soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1] */
   soft_rows(c->world_xy, Gw, g);
   for (int r = 0; r < WV_N * WV_NS; ++r) {
     const double *gw = Gw + 3 * r;
-    G[3 * r] = gw[0] * cs + gw[1] * sn;
-    G[3 * r + 1] = -gw[0] * sn + gw[1] * cs;
+    ned_to_yaw(x[5], gw[0], gw[1], G + 3 * r);   /* the row times R: R^T applied to it */
     G[3 * r + 2] = gw[2];
     g[r] -= gw[0] * ref[0] + gw[1] * ref[1] + gw[2] * ref[2];
   }
@@ -547,9 +560,10 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   memcpy(c->cand_z, z_new, sizeof z_new);
   memcpy(c->cand_y, y_new, sizeof y_new);
   for (int k = 0; k < WV_N; ++k) {   /* predicted earth positions: p_ref + R e */
-    double ex = z_new[k * 8], ey = z_new[k * 8 + 1];
-    c->cand_world[2 * k] = ref[0] + (ex * cs - ey * sn);
-    c->cand_world[2 * k + 1] = ref[1] + (ex * sn + ey * cs);
+    double p[2];
+    yaw_to_ned(x[5], z_new[k * 8], z_new[k * 8 + 1], p);
+    c->cand_world[2 * k] = ref[0] + p[0];
+    c->cand_world[2 * k + 1] = ref[1] + p[1];
   }
   c->has_cand = 1;
   return 1;
@@ -707,9 +721,7 @@ int wievle_ctrl_step_ex(wievle_ctrl *c, double t, const double x[12], const doub
   /* offset-free: the disturbance estimate enters the prediction, and the effort cost is
      centred on the thrust that cancels it (controllers/disturbance.py) */
   observer_update(c, x);
-  double cs = cos(x[5]), sn = sin(x[5]);
-  c->d_body[0] = cs * c->d_hat[0] + sn * c->d_hat[1];
-  c->d_body[1] = -sn * c->d_hat[0] + cs * c->d_hat[1];
+  ned_to_yaw(x[5], c->d_hat[0], c->d_hat[1], c->d_body);
   c->d_body[2] = c->d_hat[2];
   c->d_body[3] = c->d_hat[3];
   for (int j = 0; j < NU; ++j) {
