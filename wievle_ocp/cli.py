@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -129,12 +128,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def _percentiles(samples: Sequence[float]) -> str:
-    a = np.asarray(samples)
-    return (f"median {np.median(a):.4g}, p10 {np.percentile(a, 10):.4g}, "
-            f"p90 {np.percentile(a, 90):.4g}")
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.runs < 1:
         raise InputError(f"--runs: must be >= 1, got {args.runs}")
@@ -146,43 +139,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return _cmd_bench_ekf(args)
     if args.what == "mpc":
         return _cmd_bench_mpc(args)
-    import shutil
+    from studies.sim_bench import run
 
-    from wievle_ocp.simulate import simulate
-
-    hover = load_scenario("hover")
-    closed = load_scenario("pose-fig35").with_preset("physical")
-    cases = [("hover", "open-loop", hover, None, False)]
-    if shutil.which(os.environ.get("CC", "cc")):
-        cases.append(("hover", "open-loop", hover, None, True))
-    cases += [("pose-fig35 physical", "pid", closed, "pid", None),
-              ("pose-fig35 physical", "nmpc-rt", closed, "nmpc-rt", None)]
-    print(f"bench sim: wall time of whole runs, {args.runs} runs per variant, plant RK4 at "
-          f"{hover.plant_hz:.0f} Hz (closed loop: the plant compiled as `wievle sim` runs it)")
-    report: dict[str, Any] = {}
-    for label, name, scenario, controller, jit in cases:
-        simulate(scenario, controller, jit=jit)  # build (and compile) once, outside the timing
-        walls = []
-        for _ in range(args.runs):
-            tic = time.perf_counter()
-            simulate(scenario, controller, jit=jit)
-            walls.append(time.perf_counter() - tic)
-        factors = [scenario.duration / w for w in walls]
-        plant = {False: "interpreted plant", True: "compiled plant", None: "default plant"}[jit]
-        key = f"{label} {name} ({plant})"
-        print(f"  {key}: {scenario.duration:.0f} s simulated; real-time factor "
-              f"{_percentiles(factors)}")
-        report[key] = {"wall_s": walls, "real_time_factor_median": float(np.median(factors))}
-    report["rtf_pid"] = report["pose-fig35 physical pid (default plant)"][
-        "real_time_factor_median"]
-    report["rtf_nmpc_rt"] = report["pose-fig35 physical nmpc-rt (default plant)"][
-        "real_time_factor_median"]
-    print(f"closed loop: pid {report['rtf_pid']:.0f}x, nmpc-rt {report['rtf_nmpc_rt']:.0f}x "
-          "real time (medians)")
-    if args.json:
-        from wievle_ocp.results import atomic_write_text
-
-        atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
+    run(args.runs, args.json)
     return 0
 
 
