@@ -84,8 +84,14 @@ def fly(request: ExportRequest, health: np.ndarray | None = None
     return recorder, simulate(load_scenario(request.scenario), recorder)
 
 
-CASES = [(c, s) for s in ("pose-fig35", "mpc-corridor")
-         for c in ("nmpc-rt", "nmpc", "mpc-linear", "nmpc-6dof-rt")]
+# Every MPC on both runs; the converged SQP and the 6-DOF prediction (10-15 ms a step, in
+# Python and again in C) on the corridor only with `pytest -m campaign`: they run the same
+# C file as on pose-fig35, with the corridor's walls exercised by nmpc-rt and mpc-linear.
+_SLOW = pytest.mark.campaign
+CASES = [("nmpc-rt", "pose-fig35"), ("nmpc", "pose-fig35"), ("mpc-linear", "pose-fig35"),
+         ("nmpc-6dof-rt", "pose-fig35"), ("nmpc-rt", "mpc-corridor"),
+         ("mpc-linear", "mpc-corridor"), pytest.param("nmpc", "mpc-corridor", marks=_SLOW),
+         pytest.param("nmpc-6dof-rt", "mpc-corridor", marks=_SLOW)]
 
 
 @pytest.mark.parametrize(("controller", "scenario"), CASES)
