@@ -80,8 +80,15 @@ class HorizonController:
 
     # ------------------------------------------------------------------ interface
     def reset(self, x0: np.ndarray) -> None:
-        """Forget the previous plan and statistics before a run from the 6-DOF state x0."""
-        self._native.reset(np.asarray(x0, dtype=float))
+        """Forget the previous plan and statistics before a run from the 6-DOF state x0.
+
+        Raises
+        ------
+        ValueError
+            x0 not finite (the controller is then reset at hover at the origin).
+        """
+        if self._native.reset(np.asarray(x0, dtype=float)) != 0:
+            raise ValueError(f"{self.name}: reset from a non-finite state {list(x0)}")
         self._calls = 0
         self.status_counts: Counter[str] = Counter()
         self.last_status = "ok"

@@ -26,6 +26,7 @@ machine pays the OSQP code generation and the compile.
 
 from __future__ import annotations
 
+import _ctypes
 import ctypes
 import hashlib
 import os
@@ -35,6 +36,7 @@ import tempfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -124,8 +126,9 @@ def model_key(*parts: object) -> str:
     for part in parts:
         h.update(repr(part).encode() + b"\0")
     here = Path(__file__).parent
-    for source in [*sorted((here.parent / "models").glob("*.py")), here / "prediction.py",
-                   here / "disturbance.py"]:
+    for source in [*sorted((here.parent / "models").glob("*.py")),
+                   *(here / name for name in ("prediction.py", "disturbance.py", "horizon.py",
+                                              "nmpc.py", "linear_mpc.py", "native.py"))]:
         h.update(source.read_bytes())
     return h.hexdigest()[:24]
 
@@ -264,6 +267,13 @@ def compiler() -> str:
     return cc
 
 
+@lru_cache(maxsize=8)
+def _compiler_id(cc: str) -> str:
+    """The compiler's path and version (cache keys: an upgraded compiler rebuilds)."""
+    done = subprocess.run([cc, "--version"], capture_output=True, text=True)
+    return cc + "\0" + done.stdout
+
+
 def write_sources(problem: NativeProblem, folder: Path) -> None:
     """Every source of the controller (its own and OSQP's) into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -278,7 +288,7 @@ def cache_key(problem: NativeProblem) -> str:
     for name, text in sorted(source_files(problem).items()):
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
     h.update(problem.qp.digest())
-    h.update("\0".join([ca.__version__, osqp.__version__, compiler(), *CFLAGS,
+    h.update("\0".join([ca.__version__, osqp.__version__, _compiler_id(compiler()), *CFLAGS,
                         *MODEL_CFLAGS]).encode())
     return h.hexdigest()[:24]
 
@@ -341,7 +351,7 @@ def compile_jobs(folder: Path) -> list[tuple[Path, list[Path], tuple[str, ...]]]
 def object_path(source: Path, headers: list[Path], flags: tuple[str, ...]) -> Path:
     """Where the object of ``source`` (compiled with ``flags``, including ``headers``) is
     cached: named by a hash of those texts and the compiler."""
-    key = hashlib.sha256("\0".join([compiler(), *flags, _text(source),
+    key = hashlib.sha256("\0".join([_compiler_id(compiler()), *flags, _text(source),
                                      *map(_text, headers)]).encode()).hexdigest()[:24]
     return cache_dir() / "objects" / f"{source.stem}_{key}.o"
 
@@ -387,6 +397,7 @@ class NativeStep:
         lib.wievle_ctrl_new.restype = ctypes.c_void_p
         lib.wievle_ctrl_free.argtypes = [ctypes.c_void_p]
         lib.wievle_ctrl_reset.argtypes = [ctypes.c_void_p, _D]
+        lib.wievle_ctrl_reset.restype = ctypes.c_int
         lib.wievle_ctrl_set_health.argtypes = [ctypes.c_void_p, _D]
         lib.wievle_ctrl_step_ex.argtypes = [ctypes.c_void_p, ctypes.c_double, _D, _D,
                                             ctypes.c_int, _D]
@@ -415,11 +426,13 @@ class NativeStep:
         handle = getattr(self, "_handle", None)
         if handle is not None and handle.value:
             self._lib.wievle_ctrl_free(handle)
+            self._handle = None
+            _ctypes.dlclose(self._lib._handle)   # each instance maps its own copy
 
-    def reset(self, x0: np.ndarray) -> None:
-        """``wievle_ctrl_reset``."""
+    def reset(self, x0: np.ndarray) -> int:
+        """``wievle_ctrl_reset``; returns its code."""
         self._x[:] = x0
-        self._lib.wievle_ctrl_reset(self._handle, self._p["x"])
+        return int(self._lib.wievle_ctrl_reset(self._handle, self._p["x"]))
 
     def set_health(self, health: np.ndarray) -> int:
         """``wievle_ctrl_set_health``; returns its code."""

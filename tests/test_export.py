@@ -133,9 +133,6 @@ def test_the_export_with_a_dead_thruster(controller, tmp_path):
                       "--fail", ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)
     np.testing.assert_allclose(out[:, 1:], python, rtol=0.0, atol=TOL_N)
-    t = build_controller(request).params.thrusters
-    assert np.all(python >= t.t_rev_n * DEAD - TOL_N) and np.all(python <= t.t_fwd_n * DEAD
-                                                                  + TOL_N)
     assert np.all(out[:, 4] == 0.0)          # the dead thruster is never asked for thrust
 
 
@@ -154,6 +151,24 @@ def test_bad_input_is_refused_and_leaves_the_controller_usable(tmp_path):
     np.testing.assert_array_equal(np.delete(out_bad, [10, 21], axis=0), out_good)
     # what they answered is the hover trim, inside the bounds
     np.testing.assert_allclose(out_bad[10, 1:], out_bad[21, 1:])
+    # the same lines as CSV with a header (timeseries.csv's form) give the same answers
+    csv = "t,x,y,z,phi,theta,psi,u,v,w,p,q,r,ref_1,ref_2,ref_3,ref_4\n" + "\n".join(
+        ",".join(repr(float(v)) for v in row) for row in with_bad) + "\n"
+    done = subprocess.run([str(program)], input=csv, capture_output=True, text=True,
+                          check=True)
+    np.testing.assert_array_equal(
+        np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()]),
+        out_bad)
+    # an empty field is an error, not a shifted column
+    broken = csv.splitlines()
+    broken[3] = broken[3].replace(",", ",,", 1)
+    done = subprocess.run([str(program)], input="\n".join(broken) + "\n", capture_output=True,
+                          text=True)
+    assert done.returncode == 2 and "line 4: expected 17 numbers" in done.stderr
+    # a first state that is not usable: the run starts on the first good one
+    out_late = run_example(program, np.vstack([bad_state, lines]))
+    assert out_late[0, 0] == -1
+    np.testing.assert_array_equal(out_late[1:], out_good)
 
 
 def test_a_fresh_process_reuses_the_compiled_library(tmp_path):

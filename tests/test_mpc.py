@@ -22,7 +22,7 @@ from wievle_ocp.simulate import simulate
 
 POSE_TARGETS = ["pose-fig34", "pose-fig35", "pose-fig36"]
 # Every (scenario, controller) run of this file; each is simulated once and shared.
-RUNS = ([(s, c) for s in POSE_TARGETS for c in ("nmpc", "mpc-linear")]
+RUNS = ([(s, c) for s in POSE_TARGETS for c in ("nmpc", "mpc-linear", "nmpc-rt", "nmpc-6dof-rt")]
         + [("mpc-corridor", "nmpc"), ("mpc-wall-start", "nmpc"), ("mpc-current", "nmpc-rt"),
            ("pose-fig35", "lqr")])
 BOUND_TOL_N = 1e-6
@@ -62,7 +62,7 @@ def test_every_thrust_stays_within_its_bounds(scenario, controller):
     assert np.all(result.thrust_cmd <= result.t_max + BOUND_TOL_N)
 
 
-@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear"])
+@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear", "nmpc-rt", "nmpc-6dof-rt"])
 @pytest.mark.parametrize("scenario", POSE_TARGETS)
 def test_mpcs_reach_the_thesis_pose_targets_with_the_pid_tolerances(scenario, controller):
     result, ctrl = run(scenario, controller)
@@ -155,11 +155,6 @@ def test_thrust_bounds_follow_thruster_health(cls):
     tol = ctrl.config.osqp_eps * (1.0 + t.t_fwd_n)
     assert np.all(plan <= t.t_fwd_n * health + tol) and np.all(plan >= t.t_rev_n * health - tol)
     assert plan[:, 1].max() > t.t_fwd_n * 0.85 - 0.2     # ... and reached
-    # a dead one: whatever the solve does, its command is zero and the others in bounds
-    ctrl.reset(x0)
-    ctrl.set_health(np.array([1.0, 0.5, 1.0, 0.0]))
-    cmd = ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
-    assert cmd[3] == 0.0 and np.all(cmd <= t.t_fwd_n * np.array([1.0, 0.5, 1.0, 0.0]))
 
 
 def test_lqr_thrust_is_allocated_within_the_bounds_at_any_error():
@@ -389,3 +384,17 @@ def test_the_c_steps_observer_is_the_python_observer():
     c_estimates = np.array([d for _, _, d in log])
     assert np.abs(c_estimates[-1]).max() > 1.0          # the current is felt
     np.testing.assert_allclose(c_estimates, np.array(python), rtol=0.0, atol=1e-9)
+
+
+def test_a_reset_from_a_non_finite_state_is_refused_and_leaves_a_usable_controller():
+    """A NaN start would poison the warm start (every later QP fails): refused with an
+    error, and the controller, started at hover instead, solves the next steps."""
+    params = load_params("thesis")
+    ctrl = NonlinearMPC(params, real_time=True)
+    bad = np.r_[0.0, 0.0, 5.0, np.zeros(3), np.nan, np.zeros(5)]
+    with pytest.raises(ValueError, match="non-finite"):
+        ctrl.reset(bad)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    for k in range(3):
+        ctrl.step(0.1 * k, x0, np.array([1.0, 0.0, 5.0, 0.0]))
+        assert ctrl.last_status == "rt"

@@ -175,7 +175,7 @@ Needs a C99 compiler and `make`; nothing else (OSQP's embedded solver is in `osq
 
 ```c
 wievle_ctrl *wievle_ctrl_new(void);        /* NULL if one exists already (static QP workspace) */
-void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]);
+int  wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]);  /* -1: x0 not finite */
 int  wievle_ctrl_set_health(wievle_ctrl *c, const double health[4]);
 int  wievle_ctrl_step(wievle_ctrl *c, double t, const double x[12], const double ref[4],
                       double T[4]);
@@ -201,6 +201,10 @@ void wievle_ctrl_free(wievle_ctrl *c);
     ./wievle_ctrl_example < timeseries.csv          # status T1 T2 T3 T4 per line
     ./wievle_ctrl_example --health 1 1 1 0 < states.txt
 
+The first 17 columns of `timeseries.csv` (`wievle sim`) are the time, the true state and
+the reference, logged at the plant's log rate: a replay, not the run itself (the
+controller ran every {s['dt_s']} s, on the estimate when an estimator was in the loop).
+
 ## Deploying on a companion computer
 
 Build on (or cross-compile for) the board, link `libwievle_ctrl.a` into the program that
@@ -218,7 +222,8 @@ EXAMPLE_C = r"""/* wievle_ctrl_example: lines of 17 numbers on stdin
  * one line "status T1 T2 T3 T4" per input line on stdout.
  *
  * Options: --health h1 h2 h3 h4   thruster health before the first step
- *          --fail K1,K2,...       treat the solves of these input lines (0-based) as failed
+ *          --fail K1,K2,...       treat these solves (0-based count of the accepted lines,
+ *                                 as the Python controller counts its calls) as failed
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -226,15 +231,27 @@ EXAMPLE_C = r"""/* wievle_ctrl_example: lines of 17 numbers on stdin
 
 #include "wievle_ctrl.h"
 
-static int parse_line(char *line, double v[17]) {
-  char *p = line;
+/* The first 17 fields of a line: numbers separated by one comma or by blanks (an empty
+   field, ",,", is an error, not a skipped column). */
+static int parse_line(const char *line, double v[17]) {
+  const char *p = line;
   for (int i = 0; i < 17; ++i) {
-    while (*p == ' ' || *p == ',' || *p == '\t') ++p;
+    while (*p == ' ' || *p == '\t') ++p;
+    if (i > 0 && *p == ',') {
+      ++p;
+      while (*p == ' ' || *p == '\t') ++p;
+    }
     char *end;
     v[i] = strtod(p, &end);
     if (end == p) return 0;
     p = end;
   }
+  return 1;
+}
+
+static int finite_state(const double x[12]) {
+  for (int i = 0; i < 12; ++i)
+    if (!(x[i] - x[i] == 0.0)) return 0;   /* NaN or infinite */
   return 1;
 }
 
@@ -272,20 +289,24 @@ int main(int argc, char **argv) {
     fprintf(stderr, "--health: not finite\n");
     return 2;
   }
-  char line[4096];
-  long k = 0, lineno = 0;
+  char line[65536];
+  long k = 0, lineno = 0;   /* k: good calls so far (the --fail indices) */
+  int started = 0;
   while (fgets(line, sizeof line, stdin)) {
     ++lineno;
     double v[17], T[4];
     if (!parse_line(line, v)) {
-      if (k == 0 && lineno == 1) continue;   /* a header */
+      if (lineno == 1) continue;   /* a header */
       fprintf(stderr, "line %ld: expected 17 numbers\n", lineno);
       return 2;
     }
-    if (k == 0) wievle_ctrl_reset(c, v + 1);
+    if (!started && finite_state(v + 1)) {   /* start on the first usable state */
+      wievle_ctrl_reset(c, v + 1);
+      started = 1;
+    }
     int status = wievle_ctrl_step_ex(c, v[0], v + 1, v + 13, in_list(fail, k), T);
     printf("%d %.17g %.17g %.17g %.17g\n", status, T[0], T[1], T[2], T[3]);
-    ++k;
+    if (status >= 0) ++k;
   }
   wievle_ctrl_free(c);
   return 0;

@@ -146,6 +146,7 @@ static void observer_update(wievle_ctrl *c, const double x_hat[12]) {
     }
   double f[4];
   solve4(S, nu_error, f);
+  if (!all_finite(f, 4)) return;   /* a singular sensitivity: keep the estimate */
   double xy[2];
   yaw_to_ned(0.5 * (c->obs_x[3] + predicted[3]), f[0], f[1], xy);   /* mid-step heading */
   double force_ned[4] = {xy[0], xy[1], f[2], f[3]};
@@ -248,20 +249,24 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
                           const double *y_warm, double *z_out, double *y_out, int *iters,
                           double *l_c, double *u_c) {
   OSQPSolver *s = &wv_solver;
+  memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
   for (int i = 0; i < WV_NROWS; ++i) {   /* OSQP's infinity, as its Python interface does */
     l_c[i] = fmax(lo[i], -OSQP_INFTY);
     u_c[i] = fmin(hi[i], OSQP_INFTY);
   }
-  osqp_update_data_vec(s, q, l_c, u_c);
+  *iters = 0;
+  /* OSQP refuses data it cannot use (NaN, l > u) and would then solve the previous QP */
+  if (osqp_update_data_vec(s, q, l_c, u_c) != 0) return 0;
   int new_A = memcmp(Ax, c->Ax_last, sizeof(double) * WV_NA) != 0;
   int new_P = Px != NULL && memcmp(Px, c->Px_last, sizeof(double) * WV_NP) != 0;
   if (new_A || new_P) {
-    osqp_update_data_mat(s, new_P ? Px : OSQP_NULL, OSQP_NULL, WV_NP,
-                         new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA);
+    if (!all_finite(Ax, WV_NA) || (new_P && !all_finite(Px, WV_NP))) return 0;
     if (new_A) memcpy(c->Ax_last, Ax, sizeof(double) * WV_NA);
     if (new_P) memcpy(c->Px_last, Px, sizeof(double) * WV_NP);
+    if (osqp_update_data_mat(s, new_P ? Px : OSQP_NULL, OSQP_NULL, WV_NP,
+                             new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA) != 0) return 0;
   }
-  if (z_warm != NULL && y_warm != NULL) osqp_warm_start(s, z_warm, y_warm);
+  if (z_warm != NULL && y_warm != NULL && osqp_warm_start(s, z_warm, y_warm) != 0) return 0;
   osqp_solve(s);
   *iters = (int)s->info->iter;
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
@@ -372,8 +377,10 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
     for (int j = 0; j < NU; ++j) { z_lo[U0 + k * NU + j] = lo_t[j]; z_hi[U0 + k * NU + j] = hi_t[j]; }
   if (WV_RATE_LIMIT_N > 0.0)
     for (int j = 0; j < NU; ++j) {
-      z_lo[U0 + j] = fmax(lo_t[j], c->t_prev[j] - WV_RATE_LIMIT_N);
-      z_hi[U0 + j] = fmin(hi_t[j], c->t_prev[j] + WV_RATE_LIMIT_N);
+      /* within the box and within the rate of the last thrust, or the box's nearest
+         point to it when a health drop put the last thrust out of reach */
+      z_lo[U0 + j] = fmin(fmax(lo_t[j], c->t_prev[j] - WV_RATE_LIMIT_N), hi_t[j]);
+      z_hi[U0 + j] = fmax(fmin(hi_t[j], c->t_prev[j] + WV_RATE_LIMIT_N), lo_t[j]);
     }
   memcpy(q_extra, wv_q_extra, sizeof q_extra);
   /* with the effort residual centred on T_ref, this centres the rate term on T_prev */
@@ -535,8 +542,9 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   if (WV_RATE_LIMIT_N > 0.0)
     for (int j = 0; j < NU; ++j) {
       double du_prev = c->t_prev[j] - wv_hover_nominal[j];
-      lo[WV_R_BOX + U0 + j] = fmax(lo[WV_R_BOX + U0 + j], du_prev - WV_RATE_LIMIT_N);
-      hi[WV_R_BOX + U0 + j] = fmin(hi[WV_R_BOX + U0 + j], du_prev + WV_RATE_LIMIT_N);
+      double box_lo = lo[WV_R_BOX + U0 + j], box_hi = hi[WV_R_BOX + U0 + j];
+      lo[WV_R_BOX + U0 + j] = fmin(fmax(box_lo, du_prev - WV_RATE_LIMIT_N), box_hi);
+      hi[WV_R_BOX + U0 + j] = fmax(fmin(box_hi, du_prev + WV_RATE_LIMIT_N), box_lo);
     }
   memset(q, 0, sizeof q);
   for (int i = S0; i < WV_NZ; ++i) q[i] = WV_SLACK_L1;
@@ -668,7 +676,12 @@ void wievle_ctrl_free(wievle_ctrl *c) {
 
 int wievle_ctrl_horizon(void) { return WV_N; }
 
-void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]) {
+int wievle_ctrl_reset(wievle_ctrl *c, const double x0_in[12]) {
+  /* a non-finite start would poison the warm start: start from hover at the origin */
+  const double hover_state[12] = {0.0, 0.0, WV_HOVER_DEPTH, 0.0, 0.0, 0.0,
+                                  0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  int bad = !all_finite(x0_in, 12);
+  const double *x0 = bad ? hover_state : x0_in;
   c->has_plan = 0;
   c->plan_index = 0;
   c->calls = 0;
@@ -686,6 +699,7 @@ void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]) {
   /* a run starts from a cold solver, whatever the previous run left in it */
   osqp_cold_start(&wv_solver);
   reset_solver(c, x0);
+  return bad ? WIEVLE_CTRL_BAD_STATE : 0;
 }
 
 int wievle_ctrl_set_health(wievle_ctrl *c, const double health[4]) {

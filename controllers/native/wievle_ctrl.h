@@ -25,12 +25,16 @@ typedef struct wievle_ctrl wievle_ctrl;            /* opaque */
 #define WIEVLE_CTRL_BAD_HEALTH (-3)   /* health not finite */
 
 wievle_ctrl *wievle_ctrl_new(void);
-void wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]);
+/* Forget the plan, warm start, disturbance estimate and statistics before a run from x0;
+   returns -1 (and starts from hover at the origin) when x0 is not finite. */
+int  wievle_ctrl_reset(wievle_ctrl *c, const double x0[12]);
 /* Thruster health 0..1 (clipped); the thrust bounds become [T_REV, T_FWD] x health. */
 int  wievle_ctrl_set_health(wievle_ctrl *c, const double health[4]);
 /* x: 6-DOF state (order above), ref: [x, y, z, yaw] (m, rad); T: thrusts [N].
    Returns 0 on a solved step, 1 on a fallback, negative on bad input (NaN, wrong yaw):
-   then T is the hover trim within the bounds and the controller's state is unchanged. */
+   then T is the hover trim within the bounds and the call is ignored (plan, warm start,
+   observer and call count as before it: the next good call acts as if it had not been
+   made). */
 int  wievle_ctrl_step(wievle_ctrl *c, double t, const double x[12], const double ref[4],
                       double T[4]);
 void wievle_ctrl_free(wievle_ctrl *c);
