@@ -382,7 +382,7 @@ def optimise(settings: ExciteSettings, pool: Pool, jobs: int | None = None
         for v, row in zip(vectors, rows, strict=True):
             if isinstance(row, CaseFailure):
                 row = {"design": asdict(decode(np.asarray(v), limits, settings)),
-                       "log_det": -math.inf, "violations": {"failed": 1.0},
+                       "log_det": None, "violations": {"failed": 1.0},
                        "error": row.error}
             row.update(generation=generation, objective=objective(row), vector=list(v))
             history.append(row)
@@ -394,9 +394,10 @@ def optimise(settings: ExciteSettings, pool: Pool, jobs: int | None = None
                            vectorized=True, updating="deferred", tol=0.0)
     best = min(history, key=lambda r: r["objective"])
     if best["objective"] >= PENALTY:
-        worst = min(history, key=lambda r: sum(r["violations"].values()))
+        closest = min(history, key=lambda r: sum(r["violations"].values()))
         raise ExciteError(f"--pool/--depth/--thrust-fraction: no candidate of {len(history)} "
-                          f"stayed within the pool (smallest violation {worst['violations']}); "
+                          f"stayed within the pool (smallest violation "
+                          f"{closest['violations']}); "
                           "widen the box or the depth band, or excite fewer axes")
     return best, history
 
@@ -495,11 +496,12 @@ def run(args: argparse.Namespace) -> int:
         load_scenario(stage / "excitation.toml")   # what wievle sim will read
         atomic_write_text(stage / "excitation.csv", csv)
         atomic_write_text(stage / "expected_ci.json", json.dumps(report, indent=2) + "\n")
+    first = math.nan if baseline["log_det"] is None else baseline["log_det"]
     amps = ", ".join(f"{a} {v:.3g} {u}" for a, v, u in zip(AXES, design.amplitude, AXIS_UNITS,
                                                            strict=True))
     print(f"design: amplitudes {amps}; "
           f"f_max {design.f_max_hz:.3g} Hz; phase seed {design.phase_seed}; log det "
-          f"{best['log_det']:.2f} (first candidate {baseline['log_det']:.2f}); "
+          f"{best['log_det']:.2f} (first candidate {first:.2f}); "
           f"{report['criterion']['feasible']}/{len(history)} candidates feasible")
     print(f"simulated on {args.preset}: depth {best['depth_m'][0]:.2f}-{best['depth_m'][1]:.2f} m, "
           f"wall clearance >= {best['min_wall_clearance_m']:.2f} m, thrust "
