@@ -167,6 +167,10 @@ def scenario_case(case: tuple[Any, ...]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- malformed files
 
+# fields where inf is a documented value (no threshold, to the end of the run, no margin):
+# the inf mutation is not tried on them
+INF_ALLOWED = ("sensor_fault.duration", "failsafe.sigma_xy_m", "failsafe.sigma_z_m",
+               "wall_margin_m")
 _LINE = re.compile(r"^(?P<key>[A-Za-z_][A-Za-z0-9_]*)\s*=\s*(?P<value>.+?)\s*(#.*)?$")
 _SECTION = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.]+)\s*\]\]?")
 
@@ -189,7 +193,8 @@ def mutations(text: str) -> list[tuple[str, str, str]]:
     ``field`` is the dotted name a correct message names: ``section.key`` (``key`` at the
     top level; for an inline table ``key = { a = 1 }`` and arrays of tables only the key).
     Mutations: a typo in the key (``key`` + ``x``), a string for a number, NaN and inf for a
-    number, and a numeric vector one element short.
+    number with a decimal point (not inf where it is a documented value, ``INF_ALLOWED``),
+    and a numeric vector one element short.
     """
     out = []
     lines = text.splitlines()
@@ -213,7 +218,8 @@ def mutations(text: str) -> list[tuple[str, str, str]]:
             out.append((replaced(f'{key} = "{value}"'), field, "string"))
             if "." in value or "e" in value.lower():
                 out.append((replaced(f"{key} = nan"), field, "nan"))
-                out.append((replaced(f"{key} = inf"), field, "inf"))
+                if f"{section}.{key}".lstrip(".") not in INF_ALLOWED:
+                    out.append((replaced(f"{key} = inf"), field, "inf"))
         vec = re.fullmatch(r"\[([-\d.eE, ]+)\]", value)
         if vec and vec.group(1).count(",") >= 1:
             short = ", ".join(v.strip() for v in vec.group(1).split(",")[:-1])

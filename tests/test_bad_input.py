@@ -172,7 +172,10 @@ def test_parameter_files_that_are_missing_or_not_toml(tmp_path):
     ({"sensor_fault": [{"sensor": "compass", "kind": "step", "at": 0.5}]},
      r"sensor_fault\[0\]\.value: missing"),
     ({"sensor_fault": [{"sensor": "depth", "kind": "nan", "at": 0.5, "value": 1.0}]},
-     r"sensor_fault\[0\]\.value: only a 'step' fault has a value"),
+     r"sensor_fault\[0\]\.value: only a 'step' or 'outliers' fault has a value"),
+    ({"sensor_fault": [{"sensor": "dvl", "kind": "outliers", "at": 0.5, "value": 0.5,
+                        "probability": 1.5}]},
+     r"sensor_fault\[0\]\.probability: must be <= 1"),
     ({"sensor_fault": {"sensor": "dvl"}}, r"sensor_fault: expected a list of tables"),
 ])
 def test_a_bad_scenario_names_the_file_and_the_field(changes, message):
@@ -257,6 +260,8 @@ def test_bad_flags_are_one_line(capsys):
     assert "--runs: must be >= 1, got 0" in one_line_error(capsys, ["bench", "sim", "--runs",
                                                                     "0"])
     assert "--runs" in one_line_error(capsys, ["bench", "ekf", "--runs", "-2"])
+    assert "--runs: must be >= 1, got 0" in one_line_error(capsys, ["bench", "reliability",
+                                                                    "--runs", "0"])
     with pytest.raises(SystemExit) as stop:
         main(["study", "control", "--runs", "x"])
     assert stop.value.code == 2

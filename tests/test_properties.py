@@ -60,10 +60,9 @@ def test_any_valid_scenario_runs_within_the_thrust_bounds(controller, seed):
     check_random_scenario(seed, controller, 1.0)
 
 
-@pytest.mark.xfail(strict=True, raises=ZeroDivisionError, reason="controllers/cascade.py "
-                   "first_crossing divides by b + copysign(root, c) = 0 (found by wievle bench "
-                   "reliability: pid, thesis, velocity reference, thruster 3 at health 0.5)")
 def test_random_scenario_574_pid():
+    """Found by `wievle bench reliability`: pid on the thesis vehicle with thruster 3 at
+    health 0.5 divided by zero in controllers/cascade.py first_crossing (fixed there)."""
     check_random_scenario(574, "pid", None)      # the bench's draw (duration 3.5 s)
 
 
