@@ -28,6 +28,7 @@ import numpy as np
 from models.dynamics import coriolis_from_mass
 from models.kinematics import euler_rate_matrix, rotation_matrix, skew
 from models.params import VehicleParams
+from models.rotations import down_in_body
 from models.thrusters import thruster_geometry
 from models.validation import InputError
 
@@ -242,8 +243,7 @@ def rigid_body_derivative(veh: SymbolicVehicle, x6: ca.SX, thrust: ca.SX) -> ca.
     r_g, r_b = veh.vec("mass.cg_m", 3), veh.vec("hydrostatics.cb_m", 3)
     if p.hydrostatics.buoyancy_moment == "thesis_eq12":
         phi, theta = eta[3], eta[4]
-        m_b = buoy * p.hull.radius_m * ca.vertcat(
-            -ca.sin(theta), ca.cos(theta) * ca.sin(phi), ca.cos(theta) * ca.cos(phi))
+        m_b = buoy * p.hull.radius_m * ca.vertcat(*down_in_body(phi, theta))
     else:
         m_b = ca.cross(r_b, f_b)
     restoring = -ca.vertcat(f_w + f_b, ca.cross(r_g, f_w) + m_b)

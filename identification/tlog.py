@@ -39,20 +39,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from identification.logs import FlightLog, LogError, clean
 from models.dynamics import STATE_NAMES_6DOF
 from models.params import VehicleParams
+from models.rotations import body_to_ned
 
 SURFACE_PRESSURE_PA = 101325.0   # ASSUMED: the pressure the depth sensor was tared at
 START_US = 1_700_000_000_000_000  # tlog arrival time of t = 0 (2023-11-14 22:13 UTC)
 _V1, _V2 = 0xFE, 0xFD
-
-
-def _rotation(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """R from {B} to NED (zyx Euler, Fossen 2021 eq. 2.18), shape (n, 3, 3)."""
-    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                              np.cos(psi), np.sin(psi))
-    return np.stack([
-        np.stack([cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st], -1),
-        np.stack([sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf], -1),
-        np.stack([-st, ct * sf, ct * cf], -1)], -2)
 
 
 def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
@@ -77,7 +68,7 @@ def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
     t = np.asarray(columns["t_s"], dtype=float)
     x = np.column_stack([columns[n] for n in STATE_NAMES_6DOF])
     pwm = np.column_stack([columns[f"pwm_{i}"] for i in range(1, 5)])
-    R = _rotation(x[:, 3], x[:, 4], x[:, 5])
+    R = body_to_ned(x[:, 3], x[:, 4], x[:, 5])
     v_ned = np.einsum("nij,nj->ni", R, x[:, 6:9])
     # specific force f = v_dot + omega x v - R^T g (Fossen 2021 eq. 14.3 without bias)
     v_dot = np.gradient(x[:, 6:9], t, axis=0)
@@ -227,7 +218,7 @@ def read_tlog(path: str | Path, params: VehicleParams) -> FlightLog:
         rates = _nearest(grid, imu, tol, 3) * 1e-3
     local = _series(path, by_type, "LOCAL_POSITION_NED", ("vx", "vy", "vz"))
     v_ned = _nearest(grid, local, tol, 3)
-    R = _rotation(att[:, 0], att[:, 1], att[:, 2])
+    R = body_to_ned(att[:, 0], att[:, 1], att[:, 2])
     nu = np.einsum("nji,nj->ni", R, v_ned)
     y = np.column_stack([z, att[:, 0:3], nu, rates])   # CHANNELS order
     return clean(str(path), grid, pwm, y)
