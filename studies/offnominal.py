@@ -38,7 +38,8 @@ import numpy as np
 
 from models.output_layer import ThrustCurve
 from models.params import load_params
-from wievle_ocp.metrics import compute_metrics, wrap_angle
+from models.rotations import wrap_angle
+from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.scenario import SCENARIO_DIR, scenario_from_dict
 from wievle_ocp.simulate import simulate
 
