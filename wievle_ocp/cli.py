@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
@@ -42,10 +41,6 @@ from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
 # Bad input: one line and exit status 2 (`wievle --debug` shows the traceback). Anything
 # else is an internal failure and keeps its traceback.
 USER_ERRORS = (InputError, FileNotFoundError)
-# `wievle all` within its 10 min budget: Monte Carlo runs per family and controller of the
-# control study, and per configuration of the EKF study (`wievle study ekf`: 20)
-ALL_MC_RUNS = 2
-ALL_EKF_RUNS = 12
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -53,23 +48,6 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
         sc = load_scenario(name)
         print(f"{name:24s} {sc.controller:12s} {sc.description}")
     return 0
-
-
-def _run_one(scenario: Scenario, controller: str | None, out: Path,
-             estimator: str | None = None) -> dict:
-    from wievle_ocp.metrics import compute_metrics
-    from wievle_ocp.simulate import simulate
-
-    result = simulate(scenario, controller, estimator=estimator)
-    metrics = compute_metrics(result)
-    result.save(out, metrics)
-    return metrics
-
-
-def _builtin_case(case: tuple[str, Path]) -> dict:
-    """Simulate a built-in scenario into its folder (an executor case of ``wievle all``)."""
-    name, out = case
-    return _run_one(load_scenario(name), None, out)
 
 
 def _sim_scenario(args: argparse.Namespace) -> Scenario:
@@ -98,7 +76,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     scenario = _sim_scenario(args)
     folder = scenario.name if args.preset is None else f"{scenario.name}-{Path(args.preset).stem}"
     out = Path(args.out) if args.out else Path("results") / "sim" / folder
-    metrics = _run_one(scenario, args.controller, out, args.estimator)
+    from studies.main_job import run_scenario
+
+    metrics = run_scenario(scenario, args.controller, out, args.estimator)
     keys = ("final_position_error_m", "final_yaw_error_deg", "rise_time_s",
             "settling_time_s", "overshoot_pct", "steady_state_error_pct",
             "max_depth_deviation_m", "crabbing_deg", "saturation_fraction", "energy_j")
@@ -214,51 +194,9 @@ def _cmd_bench_mpc(args: argparse.Namespace) -> int:
 
 
 def _cmd_all(args: argparse.Namespace) -> int:
-    from studies.control import CONTROLLERS
-    from studies.control import write_report as write_control_report
-    from studies.controllability import write_report
-    from studies.ekf import write_report as write_ekf_report
-    from wievle_ocp.executor import CaseFailure, run_cases
-    from wievle_ocp.index import write_index
-    from wievle_ocp.progress import format_duration
-    from wievle_ocp.results import atomic_write_text
+    from studies.main_job import run_all
 
-    tic = time.perf_counter()
-    out = Path(args.out)
-    quick = args.quick
-    write_report(["thesis", "physical"], out / "controllability")
-    print(f"report controllability: {out / 'controllability'}/report.md", flush=True)
-    rows = []
-    names = scenario_names()
-    results = run_cases(_builtin_case, [(name, out / "sim" / name) for name in names],
-                        label="all: built-in scenarios", describe=lambda c: c[0])
-    for name, metrics in zip(names, results, strict=True):
-        if isinstance(metrics, CaseFailure):
-            raise RuntimeError(f"built-in scenario {name}: {metrics.error}")
-        rows.append((name, metrics))
-    lines = ["# Built-in scenarios", "", "Written by `wievle all`.", "",
-             "| scenario | controller | final x, y, z [m] | final yaw [deg] | "
-             "max depth deviation [m] | energy [J] |", "|---|---|---|---|---|---|"]
-    for name, m in rows:
-        fs = m["final_state"]
-        depth = m["max_depth_deviation_m"]
-        lines.append(
-            f"| {name} | {m['controller']} | {fs['x']:.3f}, {fs['y']:.3f}, {fs['z']:.3f} | "
-            f"{np.degrees(fs['psi']):.2f} | {'-' if depth is None else f'{depth:.3f}'} | "
-            f"{m['energy_j']:.1f} |")
-    atomic_write_text(out / "sim" / "summary.md", "\n".join(lines) + "\n")
-    print(f"wrote {out / 'sim' / 'summary.md'}", flush=True)
-    # The full nmpc costs ~10x nmpc-rt per run: its Monte Carlo is `wievle study control`'s
-    mc = None if quick else [c for c in CONTROLLERS if c != "nmpc"]
-    runs = None if quick else ALL_MC_RUNS
-    for preset, folder in (("thesis", "control"), ("physical", "control-physical")):
-        write_control_report(out / folder, quick, preset=preset, runs=runs, mc_controllers=mc)
-        print(f"study control: {out / folder}/report.md", flush=True)
-    write_ekf_report(out / "ekf", None if quick else ALL_EKF_RUNS, quick=quick)
-    print(f"study ekf: {out / 'ekf'}/report.md", flush=True)
-    wall = time.perf_counter() - tic
-    write_index(out, wall)
-    print(f"wrote {out / 'index.md'}; wievle all took {format_duration(wall)}")
+    run_all(Path(args.out), args.quick)
     return 0
 
 

@@ -1,0 +1,92 @@
+"""``wievle all``: every report and study on its defaults, and the index of the results.
+
+In order: the controllability report (thesis and physical presets), every built-in
+scenario simulated into ``OUT/sim/NAME`` (through the executor, with a summary table),
+the control study on the thesis and on the physical vehicle, the EKF study, and
+``OUT/index.md`` with the headline numbers and the wall time (:mod:`wievle_ocp.index`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from studies.control import CONTROLLERS
+from studies.control import write_report as write_control_report
+from studies.controllability import write_report as write_controllability_report
+from studies.ekf import write_report as write_ekf_report
+from wievle_ocp.executor import CaseFailure, run_cases
+from wievle_ocp.index import write_index
+from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.progress import format_duration
+from wievle_ocp.results import atomic_write_text
+from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
+from wievle_ocp.simulate import simulate
+
+#: Monte Carlo runs per family and controller of the control studies (``wievle study
+#: control`` runs 20; the main job stays within about 10 minutes on two cores).
+ALL_MC_RUNS = 2
+#: Runs per configuration of the EKF study.
+ALL_EKF_RUNS = 12
+
+
+def run_scenario(scenario: Scenario, controller: str | None, out: Path,
+                 estimator: str | None = None) -> dict:
+    """Simulate a scenario and write its results (time series, metrics, figures) into
+    ``out``; returns the metrics."""
+    result = simulate(scenario, controller, estimator=estimator)
+    metrics = compute_metrics(result)
+    result.save(out, metrics)
+    return metrics
+
+
+def _builtin_case(case: tuple[str, Path]) -> dict:
+    """Simulate a built-in scenario into its folder (an executor case)."""
+    name, out = case
+    return run_scenario(load_scenario(name), None, out)
+
+
+def _scenario_summary(rows: list[tuple[str, dict]]) -> str:
+    lines = ["# Built-in scenarios", "", "Written by `wievle all`.", "",
+             "| scenario | controller | final x, y, z [m] | final yaw [deg] | "
+             "max depth deviation [m] | energy [J] |", "|---|---|---|---|---|---|"]
+    for name, m in rows:
+        fs = m["final_state"]
+        depth = m["max_depth_deviation_m"]
+        lines.append(
+            f"| {name} | {m['controller']} | {fs['x']:.3f}, {fs['y']:.3f}, {fs['z']:.3f} | "
+            f"{np.degrees(fs['psi']):.2f} | {'-' if depth is None else f'{depth:.3f}'} | "
+            f"{m['energy_j']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_all(out: Path, quick: bool) -> float:
+    """The main job into ``out`` (``quick``: every study in its --quick form); returns its
+    wall time [s]."""
+    tic = time.perf_counter()
+    write_controllability_report(["thesis", "physical"], out / "controllability")
+    print(f"report controllability: {out / 'controllability'}/report.md", flush=True)
+    names = scenario_names()
+    results = run_cases(_builtin_case, [(name, out / "sim" / name) for name in names],
+                        label="all: built-in scenarios", describe=lambda c: c[0])
+    rows = []
+    for name, metrics in zip(names, results, strict=True):
+        if isinstance(metrics, CaseFailure):
+            raise RuntimeError(f"built-in scenario {name}: {metrics.error}")
+        rows.append((name, metrics))
+    atomic_write_text(out / "sim" / "summary.md", _scenario_summary(rows))
+    print(f"wrote {out / 'sim' / 'summary.md'}", flush=True)
+    # The full nmpc costs ~10x nmpc-rt per run: its Monte Carlo is `wievle study control`'s
+    mc = None if quick else [c for c in CONTROLLERS if c != "nmpc"]
+    runs = None if quick else ALL_MC_RUNS
+    for preset, folder in (("thesis", "control"), ("physical", "control-physical")):
+        write_control_report(out / folder, quick, preset=preset, runs=runs, mc_controllers=mc)
+        print(f"study control: {out / folder}/report.md", flush=True)
+    write_ekf_report(out / "ekf", None if quick else ALL_EKF_RUNS, quick=quick)
+    print(f"study ekf: {out / 'ekf'}/report.md", flush=True)
+    wall = time.perf_counter() - tic
+    write_index(out, wall)
+    print(f"wrote {out / 'index.md'}; wievle all took {format_duration(wall)}")
+    return wall
