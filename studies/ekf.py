@@ -855,3 +855,22 @@ def _throughput(truth: Truth, config: StudyConfig, runs: int, processes: int) ->
         for task in tasks:
             _task(task)
     return runs
+
+
+def run_bench(runs: int, json_path: str | None = None) -> dict:
+    """``wievle bench ekf``: :func:`bench`, printed (medians with p10, p90, p99) and
+    optionally written as JSON."""
+    report = bench(runs)
+    print(f"bench ekf: {report['scenario']}")
+    for key, label in (("predict_imu", "predict (mechanisation) per IMU sample"),
+                       ("predict_covariance", "predict (Phi, Q, P) per filter epoch"),
+                       ("update", "update (gate, filterpy, inject) per epoch")):
+        r = report[key]
+        print(f"  {label:42s} median {r['median_us']:.1f} us, p10 {r['p10_us']:.1f}, "
+              f"p90 {r['p90_us']:.1f}, p99 {r['p99_us']:.1f}")
+    for name, r in report["monte_carlo"].items():
+        print(f"  Monte Carlo, {name.replace('_', ' ')}: {r['runs_per_minute']:.1f} runs/min "
+              f"({r['runs']} runs in {r['wall_s']:.1f} s)")
+    if json_path:
+        atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
+    return report

@@ -24,7 +24,6 @@ shows its traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import warnings
 from collections.abc import Sequence
@@ -165,23 +164,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_ekf(args: argparse.Namespace) -> int:
-    from studies.ekf import bench
+    from studies.ekf import run_bench
 
-    report = bench(args.runs)
-    print(f"bench ekf: {report['scenario']}")
-    for key, label in (("predict_imu", "predict (mechanisation) per IMU sample"),
-                       ("predict_covariance", "predict (Phi, Q, P) per filter epoch"),
-                       ("update", "update (gate, filterpy, inject) per epoch")):
-        r = report[key]
-        print(f"  {label:42s} median {r['median_us']:.1f} us, p10 {r['p10_us']:.1f}, "
-              f"p90 {r['p90_us']:.1f}, p99 {r['p99_us']:.1f}")
-    for name, r in report["monte_carlo"].items():
-        print(f"  Monte Carlo, {name.replace('_', ' ')}: {r['runs_per_minute']:.1f} runs/min "
-              f"({r['runs']} runs in {r['wall_s']:.1f} s)")
-    if args.json:
-        from wievle_ocp.results import atomic_write_text
-
-        atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
+    run_bench(args.runs, args.json)
     return 0
 
 
