@@ -301,12 +301,18 @@ class StageQP:
         return defines, arrays
 
 
+#: How far inside the allowed depths a target outside them is placed [m] (wievle_ctrl.c:
+#: the vehicle then rests off the soft limit instead of on its kink).
+REF_DEPTH_MARGIN_M = 0.05
+
+
 def environment_data(env: Environment, depth_min: float, margin: float
                      ) -> tuple[dict[str, int | float], dict[str, tuple[str, np.ndarray]]]:
     """Depth limits, walls and blocks of the soft rows (:func:`soft_rows`) for the C step."""
     faces = [box.faces() for box in env.boxes]
     defines: dict[str, int | float] = {
         "WV_DEPTH_MIN": depth_min, "WV_DEPTH_MAX": env.depth_max_m, "WV_MARGIN": margin,
+        "WV_REF_DEPTH_MARGIN": REF_DEPTH_MARGIN_M,
         "WV_NWALLS": len(env.walls), "WV_NBOXES": len(env.boxes),
         "WV_STATIC_ROWS": int(not env.boxes)}
     arrays = {

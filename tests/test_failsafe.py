@@ -175,12 +175,7 @@ def test_a_target_on_the_seabed_is_approached_without_touching_it(controller):
 CHATTER_N_S = 1.0
 
 
-@pytest.mark.parametrize("controller", [
-    "pid", "lqr",
-    pytest.param("mpc-linear", marks=pytest.mark.xfail(
-        strict=True, reason="controllers/: the MPCs sit on their 0.3 m surface margin and "
-        "their command swings by ~1 N every 10 Hz step (11-15 N/s RMS)")),
-])
+@pytest.mark.parametrize("controller", ["pid", "lqr", "mpc-linear", "nmpc-rt"])
 def test_no_chatter_at_a_surface_target(controller):
     """RMS thrust rate of the commands once settled (t >= 10 s) on a target at z = 0.
 

@@ -748,6 +748,11 @@ int wievle_ctrl_step_ex(wievle_ctrl *c, double t, const double x[12], const doub
   double dist = sqrt(off[0] * off[0] + off[1] * off[1] + off[2] * off[2]);
   if (dist > WV_POSITION_CAP)
     for (int j = 0; j < 3; ++j) ref[j] = x[j] + off[j] * (WV_POSITION_CAP / dist);
+  /* a target outside the allowed depths is brought inside them, WV_REF_DEPTH_MARGIN away:
+     resting on a soft limit, the exact penalty's kink made the plan switch between
+     constrained and free every step (measured: mpc-linear 11-15 N/s RMS at a z = 0 target) */
+  ref[2] = fmin(fmax(ref[2], WV_DEPTH_MIN + WV_REF_DEPTH_MARGIN),
+                WV_DEPTH_MAX - WV_REF_DEPTH_MARGIN);
   int status = WIEVLE_STATUS_OK;
   int solved = solve(c, x, ref, &c->iterations, &status);
   c->solve_ms = now_ms() - tic;
