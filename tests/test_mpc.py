@@ -398,3 +398,23 @@ def test_a_reset_from_a_non_finite_state_is_refused_and_leaves_a_usable_controll
     for k in range(3):
         ctrl.step(0.1 * k, x0, np.array([1.0, 0.0, 5.0, 0.0]))
         assert ctrl.last_status == "rt"
+
+
+def test_a_dead_thruster_known_at_rest_still_gives_a_plan():
+    """With a thruster dead and another at half, the hover wrench is out of reach; the
+    model linearised at rest has no drag slope, so the QP with the hard velocity bounds is
+    infeasible. The step solves it without them once and brings the predicted velocities
+    back inside: a plan (not the hover fallback), within the health bounds to OSQP's
+    tolerance, that uses the weak thruster to its bound."""
+    params = load_params("thesis")
+    ctrl = NonlinearMPC(params, real_time=True)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    ctrl.reset(x0)
+    health = np.array([1.0, 0.5, 1.0, 0.0])
+    ctrl.set_health(health)
+    ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    assert ctrl.last_status == "rt"
+    t, tol = params.thrusters, ctrl.config.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
+    plan = ctrl.plan
+    assert np.all(plan <= t.t_fwd_n * health + tol) and np.all(plan >= t.t_rev_n * health - tol)
+    assert plan[:, 1].max() > t.t_fwd_n * 0.5 - 0.2

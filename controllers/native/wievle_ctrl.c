@@ -47,6 +47,7 @@ struct wievle_ctrl {
   /* statistics */
   int status, iterations, qp_iterations;
   double solve_ms, model_ms, qp_ms;        /* the step, its model evaluations, its QPs */
+  int qp_status;                           /* OSQP's status of the last QP */
   /* CasADi work memory */
   casadi_int *iw;
   double *w;
@@ -271,6 +272,7 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
   *iters = (int)s->info->iter;
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
   int st = (int)s->info->status_val;
+  c->qp_status = st;
   if (st != OSQP_SOLVED && st != OSQP_SOLVED_INACCURATE) return 0;
   if (!all_finite(s->solution->x, WV_NZ)) return 0;
   memcpy(z_out, s->solution->x, sizeof(double) * WV_NZ);
@@ -428,6 +430,18 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
     int qp_iters = 0;
     int ok = qp_solve(c, q, lo, hi, Ax, Px, z, have_y ? y : NULL, z_new, y_new, &qp_iters);
     c->qp_iterations += qp_iters;
+    if (!ok && (c->qp_status == OSQP_PRIMAL_INFEASIBLE ||
+                c->qp_status == OSQP_PRIMAL_INFEASIBLE_INACCURATE)) {
+      /* The velocity bounds made it infeasible: a thrust box a weak or dead thruster
+         shrinks leaves a wrench the model linearised at rest (no drag slope there)
+         integrates past them. Solve without them, then bring the predicted velocities
+         back inside (the next linearisation must stay in RK4's stable region). */
+      for (int i = 0; i < U0; ++i) { lo[WV_R_BOX + i] = -INFINITY; hi[WV_R_BOX + i] = INFINITY; }
+      ok = qp_solve(c, q, lo, hi, Ax, Px, z, NULL, z_new, y_new, &qp_iters);
+      c->qp_iterations += qp_iters;
+      if (ok)
+        for (int i = 0; i < U0; ++i) z_new[i] = clip(z_new[i], -wv_x_hi[i], wv_x_hi[i]);
+    }
     memcpy(y, y_new, sizeof y);
     have_y = 1;
     if (!ok) {
