@@ -3,7 +3,6 @@ what is wrong, exit status 2 and no traceback (unless ``wievle --debug``); an in
 failure is not disguised as bad input."""
 
 import math
-import sys
 import warnings
 from pathlib import Path
 
@@ -282,6 +281,8 @@ def test_an_internal_failure_is_not_reported_as_bad_input(monkeypatch):
     def broken(*args, **kwargs):
         raise ValueError("internal: something inside SciPy")
 
-    monkeypatch.setattr(sys.modules["wievle_ocp.simulate"], "simulate", broken)
+    import studies.main_job  # `wievle sim` runs through studies.main_job.run_scenario
+
+    monkeypatch.setattr(studies.main_job, "simulate", broken)
     with pytest.raises(ValueError, match="internal"):
         main(["sim", "hover"])
