@@ -384,6 +384,9 @@ class SensorLog:
     Attributes
     ----------
     accepted, rejected : int
+    non_finite : int
+        Measurements refused for a NaN or infinite value (not gated, not logged as a NIS,
+        not counted towards a divergence).
     t, nis : lists of float
         Time [s] and NIS of every measurement (accepted or not).
     ok : list of bool
@@ -392,6 +395,7 @@ class SensorLog:
 
     accepted: int = 0
     rejected: int = 0
+    non_finite: int = 0
     t: list[float] = field(default_factory=list)
     nis: list[float] = field(default_factory=list)
     ok: list[bool] = field(default_factory=list)
@@ -762,10 +766,20 @@ class InsEkf:
         Returns
         -------
         dict
-            Sensor name -> accepted.
+            Sensor name -> accepted (False for a non-finite measurement, which is refused
+            before the gate and counted in ``SensorLog.non_finite``: absorbed, or counted as
+            gate rejections, four NaN in a row would trigger a recovery that inflates P).
         """
         self._propagate_covariance()
         nav = self.nav
+        refused = {name for name, z in observations.items()
+                   if not np.all(np.isfinite(np.asarray(z, dtype=float)))}
+        for name in refused:
+            self.sensors[name].non_finite += 1
+        observations = {name: z for name, z in observations.items() if name not in refused}
+        if not observations:
+            self._condition()
+            return dict.fromkeys(refused, False)
         predicted = {name: MEASUREMENTS[name](nav) for name in observations}
         H_all = np.vstack([H for _, H in predicted.values()])
         S_all = H_all @ self.kf.P @ H_all.T
@@ -801,7 +815,7 @@ class InsEkf:
             self._update(t, np.concatenate(z_acc), np.concatenate(h_acc), H_all[rows],
                          _block_diag(r_acc), np.array(angle))
         self._condition()
-        return accepted
+        return accepted | dict.fromkeys(refused, False)
 
     def _recover(self, t: float, name: str, y: np.ndarray, H: np.ndarray) -> bool:
         """Inflate P after a run of rejections so that the innovation is plausible again.

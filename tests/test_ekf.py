@@ -304,6 +304,27 @@ def test_injected_outliers_are_rejected_counted_and_harmless(converged_at_surfac
     assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0.0)
 
 
+@pytest.mark.parametrize("sensor, size", [("depth", 1), ("dvl", 3)])
+def test_non_finite_measurements_are_refused_counted_and_never_absorbed(
+        converged_at_surface, sensor, size):
+    """Ten NaN readings in a row (a dead sensor's output): refused before the gate, counted,
+    no divergence recovery (which inflates P), and the filter ends where a filter that got
+    no reading at those epochs ends (the same prediction, to rounding)."""
+    ekf = converged_at_surface.ekf
+    oracle = copy.deepcopy(ekf)
+    rejected, events = ekf.sensors[sensor].rejected, len(ekf.divergence)
+    for k in range(10):
+        z = np.full(size, np.nan)
+        if k % 2:
+            z[0] = np.inf
+        assert ekf.correct(ekf.t, {sensor: z}) == {sensor: False}
+        oracle.correct(oracle.t, {})
+    assert ekf.sensors[sensor].non_finite == 10
+    assert ekf.sensors[sensor].rejected == rejected and len(ekf.divergence) == events
+    np.testing.assert_allclose(ekf.P, oracle.P, rtol=1e-12, atol=1e-15)
+    assert np.all(np.isfinite(ekf.nav.minus(oracle.nav)))
+
+
 def _h_oracle(name, nav):
     """The aiding measurements written out from the sensor definitions (docs/ekf.md)."""
     if name == "depth":
