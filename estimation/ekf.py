@@ -112,15 +112,9 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.special import gammaincinv
 
-from estimation.geometry import (
-    rot_to_euler,
-    rot_to_quat,
-    skew,
-    tilt_heading_exp,
-    tilt_heading_log,
-)
+from estimation.geometry import rot_to_euler, rot_to_quat, tilt_heading_exp, tilt_heading_log
 from estimation.sensors import SensorSpecs
-from models.rotations import body_to_ned, wrap_angle
+from models.rotations import body_to_ned, skew, wrap_angle
 
 N_ERROR = 17
 ERROR_STATE_NAMES = ("dpx", "dpy", "dpz", "dvx", "dvy", "dvz", "dthx", "dthy", "dthz",

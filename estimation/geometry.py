@@ -15,10 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# euler_to_rot and wrap_angle are the filter's names for the one definition in
-# models.rotations (estimation.sensors and estimation.navigation import them from here).
-from models.rotations import body_to_ned as euler_to_rot  # noqa: F401
-from models.rotations import rot_z, skew, wrap_angle  # noqa: F401
+from models.rotations import rot_z, skew
 
 _SMALL = 1e-9
 

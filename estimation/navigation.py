@@ -25,9 +25,9 @@ from estimation.ekf import (
     initial_covariance,
     velocity_aided,
 )
-from estimation.geometry import euler_to_rot
 from estimation.sensor_faults import SensorFault, SensorFaultInjector, SensorMonitor
 from estimation.sensors import SensorRig, SensorSpecs
+from models.rotations import body_to_ned
 
 
 def initial_nav(x0: np.ndarray, P0: np.ndarray, rng: np.random.Generator,
@@ -184,7 +184,7 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
 
     n = len(states) - 1
     log_k = np.arange(0, n + 1, log_every)
-    R_true = euler_to_rot(states[log_k, 3], states[log_k, 4], states[log_k, 5])
+    R_true = body_to_ned(states[log_k, 3], states[log_k, 4], states[log_k, 5])
     v_true = np.einsum("nij,nj->ni", R_true, states[log_k, 6:9])
     bias_g = np.vstack([batch.bias_gyro, rig.imu.bias_gyro])
     bias_a = np.vstack([batch.bias_accel, rig.imu.bias_accel])

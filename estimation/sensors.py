@@ -52,7 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from estimation.geometry import euler_to_rot, rot_exp, rot_log, wrap_angle
+from estimation.geometry import rot_exp, rot_log
+from models.rotations import body_to_ned, wrap_angle
 from models.validation import Fields, InputError
 
 DEG = math.pi / 180.0
@@ -420,7 +421,7 @@ def true_increments(states: np.ndarray, dt: float, g: float) -> tuple[np.ndarray
     dtheta, dvel : (n, 3) arrays
         Angle [rad] and velocity [m/s] increments in {B}.
     """
-    R = euler_to_rot(states[:, 3], states[:, 4], states[:, 5])
+    R = body_to_ned(states[:, 3], states[:, 4], states[:, 5])
     v_n = np.einsum("nij,nj->ni", R, states[:, 6:9])
     dtheta = rot_log(np.einsum("nji,njk->nik", R[:-1], R[1:]))
     R_mid = R[:-1] @ rot_exp(0.5 * dtheta)

@@ -28,9 +28,10 @@ from estimation.ekf import (
     NavState,
     initial_covariance,
 )
-from estimation.geometry import euler_to_rot, rot_exp, tilt_heading_exp, tilt_heading_log
+from estimation.geometry import rot_exp, tilt_heading_exp, tilt_heading_log
 from estimation.navigation import Navigator, run_navigation
 from estimation.sensors import SensorRig, SensorSpecs, true_increments
+from models.rotations import body_to_ned as euler_to_rot
 from studies.ekf import (
     LOG_EVERY,
     SCENARIOS,

@@ -25,11 +25,11 @@ from typing import Any
 import numpy as np
 
 from estimation.config import EstimatorConfig
-from estimation.geometry import wrap_angle
 from estimation.navigation import Navigator
 from estimation.sensor_faults import SensorFault
 from models.dynamics import STATE_NAMES_6DOF
 from models.params import VehicleParams
+from models.rotations import wrap_angle
 from wievle_ocp.failsafe import NavHealth, SafetyResult
 from wievle_ocp.results import SimResult
 

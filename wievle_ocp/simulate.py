@@ -34,7 +34,7 @@ from controllers import (
 from estimation.config import estimator_config
 from models.output_layer import OutputLayer
 from models.params import VehicleParams
-from models.trim import trim
+from models.trim import HOVER_DEPTH_M, trim
 from wievle_ocp.compute import ComputeError, DelayClock
 from wievle_ocp.estimator import NavSimResult, estimator_for
 from wievle_ocp.failsafe import (
@@ -50,11 +50,10 @@ from wievle_ocp.scenario import Scenario, ScenarioError, whole_plant_steps
 
 MAX_TICK_STEPS = 10
 # Controller health: why a command was replaced by the safe command (metrics.json
-# invalid_command_reasons), the tolerance of the thrust box [N] and the depth of the hover
-# trim the safe command holds [m] (any depth at which the hull is submerged gives it).
+# invalid_command_reasons) and the tolerance of the thrust box [N]; the safe command holds
+# the hover trim (models.trim.HOVER_DEPTH_M: any depth with the hull submerged gives it).
 INVALID_REASONS = ("estimate_not_finite", "command_not_finite", "command_out_of_bounds")
 BOX_TOL_N = 1e-9
-SAFE_TRIM_DEPTH_M = 5.0
 
 
 class SimulationError(RuntimeError):
@@ -391,7 +390,7 @@ class _Loop:
         if self.plant.x[2] < self.params.hull.radius_m:
             return np.zeros(4)
         if self._hover is None:
-            self._hover = trim(self.controller_params, SAFE_TRIM_DEPTH_M).thrust
+            self._hover = trim(self.controller_params, HOVER_DEPTH_M).thrust
         t = self.controller_params.thrusters
         return np.clip(self._hover, t.t_rev_n * self._health, t.t_fwd_n * self._health)
 
