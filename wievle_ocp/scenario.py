@@ -66,7 +66,7 @@ rad/s (as the thesis commands them); thrust ``[T1, T2, T3, T4]`` in N, or by nam
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -337,16 +337,77 @@ def looks_like_radians(angle_deg: float) -> float | None:
 
 
 def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Validate a parsed scenario mapping (see the module docstring for the keys)."""
+    """Validate a parsed scenario mapping (see the module docstring for the keys).
+
+    One small parser per table below; each raises :class:`ScenarioError` naming the
+    source and the field.
+    """
     check = Fields(source, ScenarioError)
     check.table(raw, "", _TOP_KEYS, required=("name", "preset", "duration", "initial",
                                               "reference"))
     name = check.text(raw["name"], "name")
     description = check.text(raw.get("description", ""), "description")
     duration = check.number(raw["duration"], "duration", positive=True, unit="s")
+    x0 = _initial_state(check, raw["initial"])
+    kind, steps = _reference(check, raw["reference"], duration)
+    dist = check.table(raw.get("disturbance", {}), "disturbance", ("current",))
+    current = check.vector(dist.get("current", [0.0, 0.0, 0.0]), 3, "disturbance.current")
+    faults = _faults(check, raw, duration)
+    controller_hz, plant_hz = _rates(check, raw.get("rates", {}))
+    controller = _controller_table(check, raw.get("controller", {}), kind, source)
+    overrides = check.table(raw.get("params", {}), "params", None)
+    preset = _relative_to(check.text(raw["preset"], "preset", "a preset name or path"), source)
+    environment = _in_source(source, environment_from_dict, raw.get("constraints"))
+    compute = _in_source(source, compute_model, raw.get("compute"))
+    failsafe = _in_source(source, failsafe_config, raw.get("failsafe"))
+    faults_of_sensors = _in_source(source, sensor_faults, raw.get("sensor_fault", []),
+                                   duration)
+    if "estimator" in raw:
+        imu_hz = _in_source(source, estimator_config, raw["estimator"]).imu_hz
+        _divides(check, imu_hz, plant_hz, "estimator.imu_hz")
 
-    initial = check.table(raw["initial"], "initial", ("pose", "attitude", "velocity"),
-                          required=("pose",))
+    scenario = Scenario(
+        name=name,
+        description=description,
+        preset=preset,
+        param_overrides=dict(overrides),
+        duration=duration,
+        controller=controller["name"],
+        controller_hz=controller_hz,
+        plant_hz=plant_hz,
+        initial_state=x0,
+        reference_kind=kind,
+        reference_steps=tuple(steps),
+        current=tuple(current),
+        faults=tuple(faults),
+        environment=environment,
+        source=source,
+        extra={k: raw[k] for k in ("estimator",) if k in raw},
+        controller_model=controller["model"],
+        controller_overrides=dict(controller["params"]),
+        compute=compute,
+        failsafe=failsafe,
+        sensor_faults=faults_of_sensors,
+    ).with_tuning(controller["mpc"], controller["gains"])
+    params = scenario.vehicle_params()  # surface parameter errors now, naming the scenario
+    if scenario.mismatched:
+        scenario.controller_params()
+    if kind == "pose":
+        _check_targets(check, steps, environment, params.hull.radius_m)
+    return scenario
+
+
+def _in_source(source: str, parse: Callable[..., Any], *args: Any) -> Any:
+    """``parse(*args)`` of a table with its own parser; its InputError names the file."""
+    try:
+        return parse(*args)
+    except InputError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+
+
+def _initial_state(check: Fields, raw: Any) -> np.ndarray:
+    """``[initial]``: the 6-DOF state (SI) from the pose, attitude [deg] and velocity."""
+    initial = check.table(raw, "initial", ("pose", "attitude", "velocity"), required=("pose",))
     pose = check.vector(initial["pose"], 4, "initial.pose")
     if pose[2] < 0.0:
         raise check.fail("initial.pose", f"z = {pose[2]} m is above the surface "
@@ -361,9 +422,13 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
     x0[3:5] = np.deg2rad(attitude)
     x0[5] = math.radians(pose[3])
     x0[6:12] = velocity
+    return x0
 
-    ref = check.table(raw["reference"], "reference", ("kind", "value", "step"),
-                      required=("kind", "value"))
+
+def _reference(check: Fields, raw: Any, duration: float
+               ) -> tuple[str, list[ReferenceStep]]:
+    """``[reference]``: its kind and the steps (the initial value at t = 0 first)."""
+    ref = check.table(raw, "reference", ("kind", "value", "step"), required=("kind", "value"))
     kind = check.choice(ref["kind"], REFERENCE_KINDS, "reference.kind")
     steps = [ReferenceStep(0.0, _reference_value(kind, ref["value"], "reference.value",
                                                  check))]
@@ -375,10 +440,11 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
             raise check.fail(f"{where}.at", f"{at} s must increase and lie within the duration")
         steps.append(ReferenceStep(at, _reference_value(kind, step["value"], f"{where}.value",
                                                         check)))
+    return kind, steps
 
-    dist = check.table(raw.get("disturbance", {}), "disturbance", ("current",))
-    current = check.vector(dist.get("current", [0.0, 0.0, 0.0]), 3, "disturbance.current")
 
+def _faults(check: Fields, raw: Mapping[str, Any], duration: float) -> list[Fault]:
+    """``[[fault]]``: thruster faults (1-based thruster numbers in the file)."""
     faults = []
     for i, entry in enumerate(check.entries(raw, "fault", "")):
         where = f"fault[{i}]"
@@ -397,8 +463,12 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
         if not isinstance(known, bool):
             raise check.fail(f"{where}.known", f"expected true or false, got {known!r}")
         faults.append(Fault(number - 1, at, health, known))
+    return faults
 
-    rates = check.table(raw.get("rates", {}), "rates", ("controller_hz", "plant_hz"))
+
+def _rates(check: Fields, raw: Any) -> tuple[float, float]:
+    """``[rates]``: (controller_hz, plant_hz), the controller period whole plant steps."""
+    rates = check.table(raw, "rates", ("controller_hz", "plant_hz"))
     controller_hz = check.number(rates.get("controller_hz", 100.0), "rates.controller_hz",
                                  positive=True, unit="Hz")
     plant_hz = check.number(rates.get("plant_hz", 1000.0), "rates.plant_hz", positive=True,
@@ -407,68 +477,20 @@ def scenario_from_dict(raw: Mapping[str, Any], source: str = "<scenario>") -> Sc
         raise check.fail("rates.plant_hz", f"must be >= 500 Hz and >= controller_hz, got "
                          f"{plant_hz}")
     _divides(check, controller_hz, plant_hz, "rates.controller_hz")
+    return controller_hz, plant_hz
 
-    try:
-        environment = environment_from_dict(raw.get("constraints"))
-    except InputError as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
 
-    entry = raw.get("controller", {})
-    if isinstance(entry, str):
-        entry = {"name": entry}
+def _controller_table(check: Fields, raw: Any, kind: str, source: str) -> dict[str, Any]:
+    """``[controller]`` (or ``controller = "NAME"``): name (default by reference kind),
+    model and tuning files (relative to the scenario) and model overrides."""
+    entry = {"name": raw} if isinstance(raw, str) else raw
     entry = check.table(entry, "controller", ("name", "model", "params", "mpc", "gains"))
-    controller = entry.get("name", "open-loop" if kind == "thrust" else "pid")
-    check.choice(controller, controller_names(), "controller.name")
-    controller_model = _path_entry(check, entry, "model", source)
-    controller_overrides = check.table(entry.get("params", {}), "controller.params",
-                                       None)
-    mpc = _path_entry(check, entry, "mpc", source)
-    gains = _path_entry(check, entry, "gains", source)
-    overrides = check.table(raw.get("params", {}), "params", None)
-    preset = _relative_to(check.text(raw["preset"], "preset", "a preset name or path"), source)
-    try:
-        compute = compute_model(raw.get("compute"))
-        failsafe = failsafe_config(raw.get("failsafe"))
-        faults_of_sensors = sensor_faults(raw.get("sensor_fault", []), duration)
-    except InputError as exc:
-        raise ScenarioError(f"{source}: {exc}") from None
-
-    if "estimator" in raw:
-        try:
-            imu_hz = estimator_config(raw["estimator"]).imu_hz
-        except InputError as exc:
-            raise ScenarioError(f"{source}: {exc}") from None
-        _divides(check, imu_hz, plant_hz, "estimator.imu_hz")
-
-    scenario = Scenario(
-        name=name,
-        description=description,
-        preset=preset,
-        param_overrides=dict(overrides),
-        duration=duration,
-        controller=controller,
-        controller_hz=controller_hz,
-        plant_hz=plant_hz,
-        initial_state=x0,
-        reference_kind=kind,
-        reference_steps=tuple(steps),
-        current=tuple(current),
-        faults=tuple(faults),
-        environment=environment,
-        source=source,
-        extra={k: raw[k] for k in ("estimator",) if k in raw},
-        controller_model=controller_model,
-        controller_overrides=dict(controller_overrides),
-        compute=compute,
-        failsafe=failsafe,
-        sensor_faults=faults_of_sensors,
-    ).with_tuning(mpc, gains)
-    params = scenario.vehicle_params()  # surface parameter errors now, naming the scenario
-    if scenario.mismatched:
-        scenario.controller_params()
-    if kind == "pose":
-        _check_targets(check, steps, environment, params.hull.radius_m)
-    return scenario
+    name = entry.get("name", "open-loop" if kind == "thrust" else "pid")
+    check.choice(name, controller_names(), "controller.name")
+    return {"name": name, "model": _path_entry(check, entry, "model", source),
+            "params": check.table(entry.get("params", {}), "controller.params", None),
+            "mpc": _path_entry(check, entry, "mpc", source),
+            "gains": _path_entry(check, entry, "gains", source)}
 
 
 TWO_PI = 2.0 * math.pi
