@@ -84,8 +84,9 @@ def random_scenario(rng: np.random.Generator, controller: str,
             float(np.round(rng.uniform(-3, 3), 2)), float(np.round(rng.uniform(-3, 3), 2)),
             float(np.round(rng.uniform(0.0, 8.0), 2)), int(rng.integers(-180, 181))]}
     else:
-        raw["reference"] = {"kind": "velocity", "value": [
-            float(np.round(v, 3)) for v in rng.uniform(-0.3, 0.3, 4)]}
+        raw["reference"] = {"kind": "velocity", "value": [   # m/s, and the yaw rate deg/s
+            *(float(np.round(v, 3)) for v in rng.uniform(-0.3, 0.3, 3)),
+            float(np.round(np.degrees(rng.uniform(-0.3, 0.3)), 2))]}
     if rng.random() < 0.5:
         raw["disturbance"] = {"current": [float(np.round(rng.uniform(-0.2, 0.2), 3)),
                                           float(np.round(rng.uniform(-0.2, 0.2), 3)), 0.0]}

@@ -362,3 +362,17 @@ def test_a_velocity_step_that_starts_at_its_command_has_settled_at_once():
     assert m["settling_time_s"] == 0.0
     assert m["axes"]["u"]["rise_time_s"] is None and m["axes"]["u"]["overshoot_pct"] is None
     assert m["steady_state_error_pct"] < 1.0
+
+
+def test_angular_rates_are_degrees_per_second_at_the_scenario_edge():
+    """One rule at the edge (docs/design.md, Units): angles in degrees, angular rates in
+    deg/s; the state and the reference are SI inside."""
+    sc = scenario_from_dict({
+        "name": "rates", "preset": "thesis", "duration": 1.0,
+        "initial": {"pose": [0.0, 0.0, 5.0, 90.0], "velocity": [0.1, 0.0, 0.0, 0.0, 0.0, 45.0]},
+        "reference": {"kind": "velocity", "value": [0.2, 0.0, 0.0, 30.0]}})
+    assert sc.initial_state[5] == pytest.approx(math.pi / 2)
+    assert sc.initial_state[6] == pytest.approx(0.1)                 # m/s stay m/s
+    assert sc.initial_state[11] == pytest.approx(math.pi / 4)
+    _, values = sc.reference_table(sc.vehicle_params())
+    np.testing.assert_allclose(values[0], [0.2, 0.0, 0.0, math.pi / 6])

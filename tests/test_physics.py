@@ -292,7 +292,7 @@ def test_kinetic_energy_non_increasing_along_trajectory(preset):
         "name": "coast", "preset": preset, "duration": 10.0,
         "params": neutral_overrides(preset),
         "initial": {"pose": [0.0, 0.0, 5.0, 20.0], "attitude": [5.0, -5.0],
-                    "velocity": [0.6, -0.4, 0.3, 0.8, -0.6, 1.5]},
+                    "velocity": [0.6, -0.4, 0.3, *np.degrees([0.8, -0.6, 1.5])]},
         "reference": {"kind": "thrust", "value": ["off"] * 4},
     }
     scenario = scenario_from_dict(raw)

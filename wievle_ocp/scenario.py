@@ -14,6 +14,7 @@ A scenario file (degrees only here, at the user-facing edge; SI inside)::
     [initial]
     pose = [0.0, 0.0, 5.0, 0.0]  # x, y, z [m], yaw [deg]
     attitude = [0.0, 0.0]        # roll, pitch [deg], optional
+    velocity = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # u, v, w [m/s], p, q, r [deg/s], optional
     [reference]
     kind = "pose"                # "pose" | "velocity" | "thrust"
     value = [1.0, 1.0, 5.0, 90.0]
@@ -58,7 +59,7 @@ within ``[constraints]`` and clear of its walls and blocks; an angle that looks 
 (:func:`looks_like_radians`) is rejected.
 
 Reference values: pose ``[x, y, z, yaw_deg]``; velocity ``[u, v, w, r]`` in m/s and
-rad/s (as the thesis commands them); thrust ``[T1, T2, T3, T4]`` in N, or by name:
+deg/s; thrust ``[T1, T2, T3, T4]`` in N, or by name:
 ``"full"`` (T_FWD), ``"reverse"`` (T_REV), ``"off"``, ``"hover"`` (exact trim),
 ``"static_depth_hold"`` (thesis eq. 29) and ``"balance"`` (T_decrease, eq. 31).
 """
@@ -275,7 +276,7 @@ def _resolve_value(kind: str, value: tuple[Any, ...], params: VehicleParams) -> 
         return np.array([thrust_level(v, params) if isinstance(v, str) else float(v)
                          for v in value])
     out = np.array(value, dtype=float)
-    if kind == "pose":
+    if kind in ("pose", "velocity"):   # yaw [deg] or yaw rate [deg/s] at the edge
         out[3] = math.radians(out[3])
     return out
 
@@ -421,7 +422,8 @@ def _initial_state(check: Fields, raw: Any) -> np.ndarray:
     x0[0:3] = pose[0:3]
     x0[3:5] = np.deg2rad(attitude)
     x0[5] = math.radians(pose[3])
-    x0[6:12] = velocity
+    x0[6:9] = velocity[0:3]                     # u, v, w [m/s]
+    x0[9:12] = np.deg2rad(velocity[3:6])        # p, q, r: deg/s at the edge
     return x0
 
 
