@@ -22,7 +22,8 @@ from wievle_ocp.simulate import simulate
 
 POSE_TARGETS = ["pose-fig34", "pose-fig35", "pose-fig36"]
 # Every (scenario, controller) run of this file; each is simulated once and shared.
-RUNS = ([(s, c) for s in POSE_TARGETS for c in ("nmpc", "mpc-linear", "nmpc-rt", "nmpc-6dof-rt")]
+# (nmpc-6dof-rt reaches pose-fig35 in tests/test_export.py; 8 ms a step, not three more runs)
+RUNS = ([(s, c) for s in POSE_TARGETS for c in ("nmpc", "mpc-linear", "nmpc-rt")]
         + [("mpc-corridor", "nmpc"), ("mpc-wall-start", "nmpc"), ("mpc-current", "nmpc-rt"),
            ("pose-fig35", "lqr")])
 BOUND_TOL_N = 1e-6
@@ -62,7 +63,7 @@ def test_every_thrust_stays_within_its_bounds(scenario, controller):
     assert np.all(result.thrust_cmd <= result.t_max + BOUND_TOL_N)
 
 
-@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear", "nmpc-rt", "nmpc-6dof-rt"])
+@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear", "nmpc-rt"])
 @pytest.mark.parametrize("scenario", POSE_TARGETS)
 def test_mpcs_reach_the_thesis_pose_targets_with_the_pid_tolerances(scenario, controller):
     result, ctrl = run(scenario, controller)
