@@ -63,7 +63,9 @@ def test_every_thrust_stays_within_its_bounds(scenario, controller):
     assert np.all(result.thrust_cmd <= result.t_max + BOUND_TOL_N)
 
 
-@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear", "nmpc-rt"])
+@pytest.mark.parametrize("controller", [
+    "nmpc", "mpc-linear", "nmpc-rt",
+    pytest.param("nmpc-6dof-rt", marks=pytest.mark.campaign)])   # 8 ms a step: -m campaign
 @pytest.mark.parametrize("scenario", POSE_TARGETS)
 def test_mpcs_reach_the_thesis_pose_targets_with_the_pid_tolerances(scenario, controller):
     result, ctrl = run(scenario, controller)
