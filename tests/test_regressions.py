@@ -2,11 +2,21 @@
 is there for and checks it against an oracle that is not the code under test."""
 
 import dataclasses
+import math
+from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from controllers import make_controller
+from controllers.linear_mpc import riccati_terminal
+from controllers.mpc_config import load_mpc_config
+from controllers.nmpc import NonlinearMPC
+from controllers.prediction import shooting_map
+from models.dynamics import DOF4_IN_DOF6
+from models.params import load_params
+from models.trim import trim
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -114,3 +124,50 @@ def test_nmpc_rt_is_offset_free_against_a_current():
     error = np.linalg.norm(result.x[-1, 0:3] - result.reference[-1, 0:3])
     yaw = abs(np.degrees(np.angle(np.exp(1j * (result.x[-1, 5] - result.reference[-1, 3])))))
     assert error < 1e-3 and yaw < 0.1
+
+
+# --------------------------------------------------------------------------- the NMPC's OCP
+
+def test_the_nmpc_plan_is_the_ipopt_solution_of_the_ocp_it_states():
+    """The optimal control problem of controllers/nmpc.py's docstring, written out here in
+    CasADi Opti (shooting map, thrust box, hard velocity bounds; position, yaw residual
+    2 sin(e/2), velocity, Riccati terminal and effort costs) and solved by IPOPT, against
+    the converged plan of the C step's Gauss-Newton SQP for a 90 deg yaw step at hover
+    (open water: the soft depth rows stay inactive; observer off). A fixed point of the SQP
+    is a KKT point of the NLP, so they must agree: measured 8e-6 N over the plan; with the
+    yaw residual replaced by the plain error e the plan moves by 0.05 N."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-8, osqp_max_iter=200000,
+                  tol_thrust_n=1e-8, tol_state=1e-10, max_iter=100, disturbance_time_s=0.0)
+    ctrl = NonlinearMPC(params, cfg)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    ref = np.array([0.0, 0.0, 5.0, math.radians(90.0)])
+    ctrl.reset(x0)
+    ctrl.step(0.0, x0, ref)
+    plan = ctrl.plan
+
+    N = cfg.horizon
+    F, _ = shooting_map(params, 4, cfg.dt_s, ctrl.substeps, 1)
+    weights = np.array([*cfg.q_position, cfg.q_yaw, *cfg.q_velocity])
+    P_terminal = riccati_terminal(params, cfg)
+    t, hover = params.thrusters, trim(params, 5.0).thrust
+    x4 = x0[list(DOF4_IN_DOF6)]
+    opti = ca.Opti()
+    X, U = opti.variable(8, N + 1), opti.variable(4, N)
+    opti.subject_to(X[:, 0] == x4)
+    cost = 0
+    for k in range(N):
+        opti.subject_to(X[:, k + 1] == F(X[:, k], U[:, k], ca.DM.zeros(4)))
+        opti.subject_to(opti.bounded(t.t_rev_n, U[:, k], t.t_fwd_n))
+        opti.subject_to(opti.bounded(-ctrl.nu_max, X[4:8, k + 1], ctrl.nu_max))
+        x = X[:, k + 1]
+        r = ca.vertcat(x[0:3] - ref[0:3], 2 * ca.sin((x[3] - ref[3]) / 2), x[4:8])
+        cost += cfg.r_effort * ca.sumsqr(U[:, k] - hover)
+        cost += ca.dot(weights, r**2) if k < N - 1 else ca.bilin(P_terminal, r, r)
+    opti.minimize(cost)
+    opti.set_initial(U, np.tile(hover, (N, 1)).T)
+    opti.set_initial(X, np.tile(x4, (N + 1, 1)).T)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12,
+                                                   "sb": "yes"})
+    ipopt_plan = np.asarray(opti.solve().value(U)).T
+    np.testing.assert_allclose(plan, ipopt_plan, rtol=0.0, atol=2e-3)
