@@ -89,7 +89,9 @@ def fly(request: ExportRequest, health: np.ndarray | None = None
 # C file as on pose-fig35, with the corridor's walls exercised by nmpc-rt and mpc-linear.
 _SLOW = pytest.mark.campaign
 CASES = [("nmpc-rt", "pose-fig35"), ("nmpc", "pose-fig35"), ("mpc-linear", "pose-fig35"),
-         ("nmpc-6dof-rt", "pose-fig35"), ("nmpc-rt", "mpc-corridor"),
+         # the 6-DOF prediction on the physical vehicle: its shooting map is the one
+         # test_mpc builds anyway (the thesis one compiles for a minute)
+         ("nmpc-6dof-rt", "pose-fig35-physical"), ("nmpc-rt", "mpc-corridor"),
          ("mpc-linear", "mpc-corridor"), pytest.param("nmpc", "mpc-corridor", marks=_SLOW),
          pytest.param("nmpc-6dof-rt", "mpc-corridor", marks=_SLOW)]
 

@@ -202,8 +202,8 @@ def test_mpc_settings_reject_unknown_keys(tmp_path, monkeypatch):
 
 
 def test_the_6dof_nmpc_builds_and_commands_bounded_thrust():
-    params = load_params("thesis")
-    ctrl = NonlinearMPC(params, replace(load_mpc_config("thesis"), dof=6), real_time=True)
+    params = load_params("physical")
+    ctrl = NonlinearMPC(params, replace(load_mpc_config("physical"), dof=6), real_time=True)
     x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
     ctrl.reset(x0)
     ctrl.step(0.0, x0, np.array([1.0, 0.0, 5.0, 0.0]))
