@@ -124,6 +124,10 @@ class HorizonController:
         """The hover fallback: the nominal trim clipped into the health bounds [N]."""
         return np.clip(self._hover_nominal, *self.thrust_bounds())
 
+    def timing_ms(self) -> tuple[float, float]:
+        """Of the last step inside the C code: (model evaluations, QP solves) [ms]."""
+        return self._native.timing()
+
     @property
     def disturbance_estimate(self) -> np.ndarray:
         """d_hat: NED force [N] and yaw moment [N m] (:mod:`controllers.disturbance`)."""

@@ -52,8 +52,8 @@ class StepLog:
         cmd = self.inner.step(t, x_hat, reference)
         self.iterations.append(getattr(self.inner, "last_iterations", 0))
         self.inside_ms.append(getattr(self.inner, "last_solve_ms", math.nan))
-        native = getattr(self.inner, "_native", None)
-        model, qp = native.timing() if native is not None else (math.nan, math.nan)
+        timing = getattr(self.inner, "timing_ms", None)
+        model, qp = timing() if timing is not None else (math.nan, math.nan)
         self.model_ms.append(model)
         self.qp_ms.append(qp)
         return cmd
