@@ -96,11 +96,14 @@ are isotropic, so R_hat drops out of Q_c.
 
 **Gating and divergence.** Every measurement is gated on its NIS against the 99 %
 chi-square quantile of its dimension (angle innovations wrapped first); rejections are
-counted per sensor. Four rejections in a row of one sensor are taken as the filter's
-divergence, not the sensor's: P is inflated until the innovation is plausible and the
-event reported (:class:`DivergenceEvent`). P is kept symmetric positive definite (Joseph
-form in filterpy, symmetrised after every epoch, eigenvalues floored if a Cholesky fails);
-a non-finite update is discarded.
+counted per sensor. A run of rejections of one sensor is taken as the filter's divergence,
+not the sensor's, when it is a persistent error (four in a row whose innovations agree with
+each other) or sustained (eight in a row of any kind), which a 10 % outlier rate does not
+produce with appreciable probability (:class:`FilterTuning`): P is inflated until the
+innovation is plausible and the event reported (:class:`DivergenceEvent`); the reading
+that ended the run is not applied, the next one is gated on the inflated P. P is kept
+symmetric positive definite (Joseph form in filterpy, symmetrised after every epoch,
+eigenvalues floored if a Cholesky fails); a non-finite update is discarded.
 """
 
 from __future__ import annotations
@@ -278,15 +281,38 @@ class FilterTuning:
         Longest interval between covariance propagations without measurements [s] (it
         may be exceeded by one IMU interval).
     divergence_count : int
-        This many consecutive rejections of one sensor mean the filter, not the sensor,
-        is wrong (its covariance too small for its error, e.g. after an initial error in
-        the tail of P0 or a long outage): the covariance is inflated (fading memory,
-        Simon 2006 §7.4) and the event reported. A GPS jump or a DVL spike is a single
-        sample. False alarms are rarer than a run of outliers but not the 1e-8 of four
-        independent 1 % draws: once a measurement is rejected, the next innovation still
-        carries the same error. Measured in `wievle study ekf`: 2 recoveries in 240
-        DVL-aided runs, both one transit seed where a 3.7-sigma excursion of the vertical
-        velocity error got four depth samples rejected; the inflation is conservative.
+        This many consecutive rejections of one sensor *that agree with each other* mean
+        the filter, not the sensor, is wrong (its covariance too small for a persistent
+        error, e.g. after an initial error in the tail of P0, a long outage, or a step
+        in the sensor): the covariance is inflated (fading memory, Simon 2006 §7.4) and
+        the event reported. Agree: each rejected innovation's difference from the previous
+        rejected one passes the gate on the sum of their covariances,
+        (y_k - y_k-1)^T (S_k + S_k-1)^-1 (y_k - y_k-1) <= chi2(gate_probability, m); an
+        error the filter carries shows the same innovation at every sample, independent
+        outliers do not. A GPS jump or a DVL spike is a single sample. With a fraction
+        p = 0.1 of readings outliers of random sign (1-D) or direction (DVL), four in a
+        row start at a sample with probability p^4 = 1e-4; they agree with probability
+        (1/2)^3 for a 1-D sensor and outlier sizes that do not vary (the worst case:
+        1.25e-5 a sample, 0.07 false alarms in a 10 min mission with depth and compass at
+        5 Hz), and for the DVL's 3-D directions only when the jumps point the same way to
+        within the noise (negligible). Without outliers, false alarms are rarer than a
+        run of outliers but not the 1e-8 of four independent 1 % draws: once a
+        measurement is rejected, the next innovation still carries the same error.
+        Measured in `wievle study ekf`: 2 recoveries in 240 DVL-aided runs, both one
+        transit seed where a 3.7-sigma excursion of the vertical velocity error got four
+        depth samples rejected; the inflation is conservative.
+    sustained_count : int
+        This many consecutive rejections of one sensor, whether they agree or not, are a
+        divergence too (a filter whose error grows faster than its innovations' spread).
+        With 10 % outliers and the gate's 1 % false rejections a reading is rejected with
+        probability q = 0.1 + 0.9 x 0.01 = 0.109, and eight in a row start at a sample
+        with probability (1 - q) q^8 = 1.8e-8: 1.6e-4 false alarms in a 10 min mission
+        with three sensors at 5 Hz. Before these two rules (four rejections of any kind,
+        and the reading that ended the run applied through the inflated P), 10 %
+        outliers gave a false recovery in 19 of 100 two-minute DVL-aided runs: a 0.5 m/s
+        DVL or 1 m depth outlier applied with P inflated 2^16 times put a 40-sigma error
+        into the depth / depth-offset split, which nothing observes afterwards, and the
+        NEES left its band for the rest of the run.
     recovery_cap_sigmas : float
         A recovery inflates all of P, but no state's standard deviation beyond this many
         times its initial one (or its value before the recovery, if larger); the
@@ -304,6 +330,7 @@ class FilterTuning:
     gate_probability: float = 0.99
     covariance_dt_s: float = 0.2
     divergence_count: int = 4
+    sustained_count: int = 8
     recovery_cap_sigmas: float = 10.0
     position_z_sigma_m: float = 0.05
     velocity_sigma_m_s: float = 0.05
@@ -313,10 +340,10 @@ class FilterTuning:
     def __post_init__(self) -> None:
         if not 0.0 < self.gate_probability < 1.0:
             raise ValueError(f"gate_probability: must be in (0, 1), got {self.gate_probability}")
-        if isinstance(self.divergence_count, bool) or not isinstance(self.divergence_count, int) \
-                or self.divergence_count < 1:
-            raise ValueError(f"divergence_count: must be an integer >= 1, "
-                             f"got {self.divergence_count!r}")
+        for name in ("divergence_count", "sustained_count"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
         for name in ("covariance_dt_s", "recovery_cap_sigmas", "position_z_sigma_m",
                      "velocity_sigma_m_s", "tilt_sigma_rad", "yaw_sigma_rad"):
             if not getattr(self, name) > 0.0:
@@ -356,7 +383,8 @@ class DivergenceEvent:
     t : float
         Time [s].
     kind : {"rejection-run", "non-finite"}
-        ``divergence_count`` rejections in a row (the covariance was inflated), or an update
+        A run of rejections (``FilterTuning.divergence_count`` that agree, or
+        ``sustained_count`` of any kind; the covariance was inflated), or an update
         that gave a non-finite correction or covariance (it was discarded and the prior
         covariance restored, inflated).
     sensor : str
@@ -432,6 +460,22 @@ def _quat_matrix(q: tuple[float, ...]) -> np.ndarray:
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+@dataclass
+class _RejectionRun:
+    """The current run of rejections of one sensor: its length, how many of its last
+    rejections agree with each other, and the last rejected innovation and its S."""
+
+    length: int = 0
+    agreeing: int = 0
+    y: np.ndarray | None = None
+    S: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """No run (after an accepted reading or a recovery)."""
+        self.length = self.agreeing = 0
+        self.y = self.S = None
+
+
 def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
     """Block-diagonal matrix of square blocks."""
     n = sum(len(b) for b in blocks)
@@ -502,7 +546,7 @@ class InsEkf:
         self.sensors = {name: SensorLog() for name in MEASUREMENTS}
         self.divergence: list[DivergenceEvent] = []
         self.repairs = 0
-        self._rejected_in_a_row = dict.fromkeys(MEASUREMENTS, 0)
+        self._runs = {name: _RejectionRun() for name in MEASUREMENTS}
         self.t = 0.0
         self._omega = (0.0, 0.0, 0.0)
         self._acc_t = 0.0
@@ -747,7 +791,7 @@ class InsEkf:
         dimension (innovations of angles wrapped first), all on the same prior; the
         accepted ones go through one filterpy ``update`` (independent sensors, so this equals
         sequential updates), the correction is injected into the nominal state and the
-        error state reset. ``divergence_count`` rejections in a row trigger a recovery
+        error state reset. A run of rejections (:meth:`_divergent`) triggers a recovery
         (:class:`DivergenceEvent`).
 
         Parameters
@@ -760,7 +804,8 @@ class InsEkf:
         Returns
         -------
         dict
-            Sensor name -> accepted (False for a non-finite measurement, which is refused
+            Sensor name -> accepted (False for a rejected one, also the one that triggers
+            a recovery; False for a non-finite measurement, which is refused
             before the gate and counted in ``SensorLog.non_finite``: absorbed, or counted as
             gate rejections, four NaN in a row would trigger a recovery that inflates P).
         """
@@ -783,19 +828,19 @@ class InsEkf:
         i = 0
         for name, (h, _) in predicted.items():
             m = len(h)
-            y, _, nis = self._innovation(name, observations[name], h, S_all[i:i + m, i:i + m])
+            y, S, nis = self._innovation(name, observations[name], h, S_all[i:i + m, i:i + m])
             ok = nis <= self._gate[m]
             log = self.sensors[name]
             log.t.append(t)
             log.nis.append(nis)
+            run = self._runs[name]
             if ok:
                 log.accepted += 1
-                self._rejected_in_a_row[name] = 0
+                run.reset()
             else:
                 log.rejected += 1
-                self._rejected_in_a_row[name] += 1
-                if self._rejected_in_a_row[name] >= self.tuning.divergence_count:
-                    ok = self._recover(t, name, y, H_all[i:i + m])
+                if self._divergent(name, run, y, S):
+                    self._recover(t, name, y, H_all[i:i + m])
             log.ok.append(ok)
             accepted[name] = ok
             if ok:
@@ -811,7 +856,26 @@ class InsEkf:
         self._condition()
         return accepted | dict.fromkeys(refused, False)
 
-    def _recover(self, t: float, name: str, y: np.ndarray, H: np.ndarray) -> bool:
+    def _divergent(self, name: str, run: _RejectionRun, y: np.ndarray, S: np.ndarray) -> bool:
+        """Count one rejection of a sensor (innovation y, covariance S) in its run; whether
+        the run is now a divergence (``FilterTuning.divergence_count`` in a row that agree,
+        or ``sustained_count`` in a row of any kind); the run then starts again."""
+        agree = False
+        if run.y is not None:
+            d = y - run.y
+            if name in ANGLE_SENSORS:
+                d = wrap_angle(d)
+            agree = float(d @ np.linalg.solve(S + run.S, d)) <= self._gate[len(y)]
+        run.agreeing = run.agreeing + 1 if agree else 1
+        run.length += 1
+        run.y, run.S = y, S
+        tuning = self.tuning
+        if run.agreeing >= tuning.divergence_count or run.length >= tuning.sustained_count:
+            run.reset()
+            return True
+        return False
+
+    def _recover(self, t: float, name: str, y: np.ndarray, H: np.ndarray) -> None:
         """Inflate P after a run of rejections so that the innovation is plausible again.
 
         P is scaled by the smallest power of 2 that brings the NIS down to its expected
@@ -819,8 +883,11 @@ class InsEkf:
         (Simon 2006 §7.4). All of P, because the error that built up is usually in states
         the sensor does not see directly (a velocity or a bias behind a depth innovation).
         It lets the filter re-acquire instead of rejecting the sensor for ever - the
-        failure the thesis saw on the Pixhawk. Returns True when the measurement now
-        passes the gate (it is then applied).
+        failure the thesis saw on the Pixhawk. The reading that ended the run is not
+        applied: the run says the filter is wrong, not that this reading is right (it may
+        be the last of a run of outliers, and applied through P inflated 2^16 times it
+        puts its whole error into states nothing observes afterwards); the next reading
+        is gated on the inflated P.
         """
         m = len(y)
         HPH = H @ self.kf.P @ H.T
@@ -832,9 +899,6 @@ class InsEkf:
                 break
         self.kf.P = self._inflate(factor)
         self.divergence.append(DivergenceEvent(t, "rejection-run", name, factor))
-        self._rejected_in_a_row[name] = 0
-        S = H @ self.kf.P @ H.T + self.R_meas[name]
-        return float(y @ np.linalg.solve(S, y)) <= self._gate[m]
 
     def _inflate(self, factor: float) -> np.ndarray:
         """factor x P with each variance capped (``recovery_cap_sigmas``); P stays PSD.

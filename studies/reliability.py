@@ -340,19 +340,26 @@ def nees_band(dof: int = N_ERROR, probability: float = NEES_BAND) -> tuple[float
 
 def nees_case(seed: int, duration_s: float = 120.0) -> dict[str, Any]:
     """DVL-aided `mems` station keeping at 5 m with 10 % outliers on depth, compass and DVL
-    (1 m, 30 deg, 0.5 m/s): NEES at 1 Hz, fraction inside its 99 % band."""
+    (1 m, 30 deg, 0.5 m/s): NEES at 1 Hz, fraction inside its 99 % band; and the same
+    fraction for the same seed without the outliers (``in_band_without_outliers``: the
+    filter's own consistency on that draw of initial and sensor errors, which the outliers
+    should not change)."""
     dt = 0.01
     n = int(round(duration_s / dt))
     states = np.zeros((n + 1, 12))
     states[:, 2] = 5.0
     specs = SensorSpecs.preset("mems", "imu+depth+compass+dvl", "nominal")
-    run = run_navigation(states, dt, specs, seed, 9.81, faults=outlier_faults(
-        duration_s, OUTLIER_SIZE))
     lo, hi = nees_band()
-    nees = run.nees[1:]
-    return {"seed": seed, "in_band": float(np.mean((nees >= lo) & (nees <= hi))),
-            "rejected": {k: v["rejected"] for k, v in run.sensors.items()},
-            "divergence": len(run.divergence)}
+    out: dict[str, Any] = {"seed": seed}
+    for key, faults in (("in_band", outlier_faults(duration_s, OUTLIER_SIZE)),
+                        ("in_band_without_outliers", ())):
+        run = run_navigation(states, dt, specs, seed, 9.81, faults=faults)
+        nees = run.nees[1:]
+        out[key] = float(np.mean((nees >= lo) & (nees <= hi)))
+        if faults:
+            out["rejected"] = {k: v["rejected"] for k, v in run.sensors.items()}
+            out["divergence"] = len(run.divergence)
+    return out
 
 
 # --------------------------------------------------------------------------- surface
@@ -387,7 +394,7 @@ def _describe(case: tuple[Any, ...]) -> str:
 
 
 def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
-             malformed: int | None = None, nees_runs: int = 10, solver_runs: int = 20,
+             malformed: int | None = None, nees_runs: int = 100, solver_runs: int = 20,
              soak_runs: int = 0, controllers: Sequence[str] | None = None,
              surface: Sequence[str] = SURFACE_CONTROLLERS) -> dict[str, Any]:
     """Run the campaigns: ``runs`` short random scenarios (spread over every controller)
@@ -437,11 +444,16 @@ def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
                         "caught": sum(r.get("caught", 0) for r in results),
                         "exceptions": sum(bool(r.get("exception")) for r in results)}
     results = go(nees_case, list(range(nees_runs)), "EKF NEES")
-    fractions = [r["in_band"] for r in results if "in_band" in r]
+    done = [r for r in results if "in_band" in r]
+    fractions = [r["in_band"] for r in done]
     report["nees"] = {"runs": len(results), "outlier_rate": OUTLIER_RATE,
                       "band": list(nees_band()),
                       "in_band_median": float(np.median(fractions)) if fractions else None,
                       "in_band_min": float(np.min(fractions)) if fractions else None,
+                      "runs_below_90pct": sum(f < 0.9 for f in fractions),
+                      "runs_below_90pct_without_outliers": sum(
+                          r["in_band_without_outliers"] < 0.9 for r in done),
+                      "runs_with_divergence": sum(r["divergence"] > 0 for r in done),
                       "exceptions": len(results) - len(fractions)}
     results = go(surface_case, list(surface), "surface")
     report["surface"] = {r["controller"]: {k: r[k] for k in ("thrust_rate_rms_n_s", "depth_m")}
@@ -467,7 +479,9 @@ def summary(report: dict[str, Any]) -> str:
         f"{v['caught']} caught by the fallback",
         f"EKF NEES with {e['outlier_rate']:.0%} outliers: inside the 99 % band "
         f"[{e['band'][0]:.2f}, {e['band'][1]:.2f}] {e['in_band_median']:.1%} of the time "
-        f"(median of {e['runs']} runs; worst {e['in_band_min']:.1%})",
+        f"(median of {e['runs']} runs; worst {e['in_band_min']:.1%}; below 90 % in "
+        f"{e['runs_below_90pct']} runs, {e['runs_below_90pct_without_outliers']} without "
+        f"the outliers; {e['runs_with_divergence']} runs with a divergence recovery)",
         "thrust rate at a surface target (RMS once settled): " + ", ".join(
             f"{name} {v['thrust_rate_rms_n_s']:.3g} N/s (z {v['depth_m'][0]:.2f}-"
             f"{v['depth_m'][1]:.2f} m)" for name, v in report.get("surface", {}).items()),
@@ -481,7 +495,7 @@ def summary(report: dict[str, Any]) -> str:
 def command(args: argparse.Namespace) -> int:
     """``wievle bench reliability [--runs N] [--jobs N] [--json FILE]``: N short random
     scenarios, N / 10 soak runs, every mutation of the shipped files, 20 solver-failure
-    runs, 10 NEES runs."""
+    runs, 100 NEES runs (each also without its outliers)."""
     report = campaign(args.runs, jobs=args.jobs, soak_runs=max(1, args.runs // 10))
     print(f"bench reliability ({args.runs} short random scenarios):")
     print(summary(report))

@@ -376,6 +376,53 @@ def test_gps_outliers_in_a_run_are_all_rejected(station_short):
     assert run.sensors["gps"]["rejected"] >= jumped.sum()
 
 
+def _reading(ekf, sensor, offset):
+    """A reading `offset` away from the filter's own prediction of it."""
+    z0 = np.asarray(offset, dtype=float)
+    return ekf.innovation(sensor, np.zeros_like(z0))[0] * -1.0 + z0
+
+
+def test_four_agreeing_rejections_are_a_divergence_whose_last_reading_is_not_applied(
+        converged_at_surface):
+    """A 0.1 m step in the depth readings: rejected four times with the same innovation, a
+    divergence at the fourth (P inflated), which is not applied (the nominal state does not
+    move); the fifth, gated on the inflated P, is accepted and moves the depth."""
+    ekf = converged_at_surface.ekf
+    P0 = ekf.P.copy()
+    for k in range(4):
+        before = ekf.nav
+        assert ekf.correct(ekf.t, {"depth": _reading(ekf, "depth", [0.1])}) == {"depth": False}
+        assert len(ekf.divergence) == (1 if k == 3 else 0)
+        np.testing.assert_allclose(ekf.nav.minus(before), np.zeros(N_ERROR), atol=1e-15)
+    assert ekf.divergence[0].kind == "rejection-run" and ekf.divergence[0].sensor == "depth"
+    assert ekf.P[2, 2] > 100.0 * P0[2, 2]
+    before = ekf.nav
+    assert ekf.correct(ekf.t, {"depth": _reading(ekf, "depth", [0.1])}) == {"depth": True}
+    moved = ekf.nav.minus(before)
+    assert moved[2] + moved[BD_] == pytest.approx(0.1, abs=0.01)
+
+
+def test_outliers_of_alternating_sign_are_no_divergence_until_the_run_is_sustained(
+        converged_at_surface):
+    """+-1 m depth outliers in turn: no two agree, so only the eighth rejection in a row
+    (``sustained_count``) is a divergence; DVL outliers of 0.5 m/s in random directions
+    likewise."""
+    ekf = converged_at_surface.ekf
+    fresh = copy.deepcopy(ekf)
+    assert (DEFAULT_TUNING.divergence_count, DEFAULT_TUNING.sustained_count) == (4, 8)
+    for k in range(8):
+        sign = 1.0 if k % 2 else -1.0
+        assert ekf.correct(ekf.t, {"depth": _reading(ekf, "depth", [sign])}) == {
+            "depth": False}
+        assert len(ekf.divergence) == (1 if k == 7 else 0)
+    direction = np.random.default_rng(3).normal(size=(7, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    for d in direction:
+        assert fresh.correct(fresh.t, {"dvl": _reading(fresh, "dvl", 0.5 * d)}) == {
+            "dvl": False}
+    assert fresh.divergence == []
+
+
 def test_divergence_is_detected_reported_and_survived(converged_at_surface):
     nav = converged_at_surface
     ekf = nav.ekf
