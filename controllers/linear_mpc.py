@@ -1,6 +1,6 @@
-"""Linear MPC on OSQP (``mpc-linear``) and the sparse QP and fallback logic the MPCs share.
+"""Linear MPC (``mpc-linear``) and the sparse QP the MPCs share.
 
-Both MPCs solve, per iteration, the same sparse multiple-shooting QP (Rawlings, Mayne &
+Both MPCs pose, per iteration, the same sparse multiple-shooting QP (Rawlings, Mayne &
 Diehl 2017, ch. 8.8) in the stacked variables z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N]::
 
     min  1/2 z^T P z + q^T z
@@ -9,18 +9,21 @@ Diehl 2017, ch. 8.8) in the stacked variables z = [x_1..x_N, u_0..u_{N-1}, s_1..
          -rate <= u_k - u_{k-1} <= rate              (only with a rate limit)
          z_lo <= z <= z_hi                           (thrust box, slack >= 0, ...)
 
-:class:`StageQP` holds its sparsity pattern and constant data; the step that fills in
-the values and solves it with OSQP is C (:mod:`controllers.native`, ``wievle_ctrl.c``),
-which passes OSQP only vectors, plus the values of P and A when they change (their
-sparsity is fixed, so the KKT pattern is too).
+:class:`StageQP` holds its sparsity pattern and constant data. The nonlinear MPCs' step
+fills in the values and solves it with OSQP in C (:mod:`controllers.native`,
+``wievle_ctrl.c``), passing OSQP only vectors, plus the values of P and A when they change
+(their sparsity is fixed, so the KKT pattern is too).
 
 ``mpc-linear`` predicts with the zero-order-hold discretisation of the 4-DOF hover
 linearisation (:mod:`models.linearise`). Its state is the error in the current-yaw frame
 (thesis eq. 39 style): e = [R(psi)^T (p - p_ref) horizontally, z - z_ref, wrap(psi - psi_ref),
 u, v, w, r], so the yaw-0 linearisation holds at any heading and the matrices, P and q are
-constant: a step updates only l and u. Walls are half-planes in the earth frame; in the
-rotated error coordinates their rows are (R^T n) . e_xy >= ..., so with walls or blocks the
-constraint values (``Ax``) are updated too (OSQP then refactors: measured in docs/mpc.md).
+constant. Its prediction is therefore time-invariant, and its step solves the QP condensed
+(:mod:`controllers.condensing`: the states eliminated, a dense QP in the inputs and slacks
+with a constant Hessian) with DAQP, a dense active-set solver warm-started with the last
+working set: a step forms only the gradient, the bounds and the soft rows. Walls are
+half-planes in the earth frame; in the rotated error coordinates their rows are
+(R^T n) . e_xy >= ..., so with walls or blocks the soft rows change every step too.
 
 Failure handling is shared by every MPC (:class:`controllers.horizon.HorizonController`).
 """
@@ -35,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import solve_discrete_are
 
+from controllers.condensing import condense
 from controllers.horizon import N_THRUST, HorizonController
 from controllers.mpc_config import MPCConfig, load_mpc_config
 from controllers.native import NativeProblem, OSQPProblem, merge_data
@@ -301,6 +305,10 @@ class StageQP:
         return defines, arrays
 
 
+#: DAQP's iteration limit for mpc-linear's condensed QP (a step at the limit falls back; the
+#: warm-started QP of pose-fig35 needs a few, a cold one tens: docs/mpc.md).
+DAQP_ITER_LIMIT = 1000
+
 #: How far inside the allowed depths a target outside them is placed [m] (wievle_ctrl.c:
 #: the vehicle then rests off the soft limit instead of on its kink).
 REF_DEPTH_MARGIN_M = 0.05
@@ -354,7 +362,7 @@ def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 class LinearMPC(HorizonController):
-    """``mpc-linear``: linear MPC on the hover linearisation, sparse QP on OSQP.
+    """``mpc-linear``: linear MPC on the hover linearisation, condensed QP on DAQP.
 
     Cost (the 1/2 of OSQP absorbed: weights double)::
 
@@ -394,32 +402,20 @@ class LinearMPC(HorizonController):
         self._start()
 
     def _problem(self) -> NativeProblem:
-        """The C step's data; OSQP is set up on the QP of a start at hover on the target."""
+        """The C step's data: the condensed QP's constant parts (:mod:`controllers.condensing`)."""
         cfg, L = self.config, self.layout
-        own = ({"WV_LINEAR": 1, "WV_REAL_TIME": 0, "WV_YAW": 3, "WV_ITERATE_BUDGET_MS": 0.0},
-               {"wv_Ad": ("double", self._Ad), "wv_Bd": ("double", self._Bd),
-                "wv_Ed": ("double", self._Ed), "wv_model_states": ("int", np.arange(8)),
-                "wv_x_hi": ("double", np.full(8, np.inf)),
-                "wv_z_lo": ("double", np.zeros(1)), "wv_z_hi": ("double", np.zeros(1)),
-                "wv_q_extra": ("double", np.zeros(1))})
-        defines, arrays = merge_data(self._common_data(), self.qp.native_data(),
+        P = self.qp.P_full
+        dense = condense(P, L.u0, L.s0, self._Ad, self._Bd, self._Ed, L.N, (0, 1, 2))
+        n_rate = (L.N - 1) * L.m if cfg.rate_limit_n > 0 else 0
+        nw = L.N * (L.m + L.ns)
+        own = ({"WV_LINEAR": 1, "WV_REAL_TIME": 0, "WV_YAW": 3, "WV_ITERATE_BUDGET_MS": 0.0,
+                "WV_N": L.N, "WV_NX": L.n, "WV_NS": L.ns, "WV_N_RATE": n_rate, "WV_NW": nw,
+                "WV_NGEN": L.N * L.ns + n_rate, "WV_QP_ITER_LIMIT": DAQP_ITER_LIMIT},
+               {"wv_H": ("double", dense.H), "wv_f_e0": ("double", dense.f_e0),
+                "wv_f_d": ("double", dense.f_d), "wv_pos_e0": ("double", dense.pos_e0),
+                "wv_pos_u": ("double", dense.pos_u), "wv_pos_d": ("double", dense.pos_d)})
+        defines, arrays = merge_data(self._common_data(),
                                      environment_data(self.env, self._depth_min, self._margin),
                                      own)
-        rows = soft_rows(self.env, np.zeros((L.N, 2)), self._depth_min, self._margin,
-                         cfg.box_sharpness)
-        Ax = self.qp.matrix_values(np.broadcast_to(self._Ad, (L.N, 8, 8)),
-                                   np.broadcast_to(self._Bd, (L.N, 8, N_THRUST)), rows.G)
-        lo_t, hi_t = self.thrust_bounds()
-        z_lo = L.join(np.full((L.N, L.n), -np.inf),
-                      np.tile(lo_t - self._hover_nominal, (L.N, 1)), np.zeros((L.N, L.ns)))
-        z_hi = L.join(np.full((L.N, L.n), np.inf),
-                      np.tile(hi_t - self._hover_nominal, (L.N, 1)),
-                      np.full((L.N, L.ns), np.inf))
-        lo, hi = self.qp.bounds(np.zeros((L.N, L.n)), rows.g, cfg.rate_limit_n, z_lo, z_hi)
-        q = np.zeros(L.nz)
-        q[L.s0:] = cfg.slack_l1
-        Px = self.qp.hessian_values(np.ones(L.nz))
-        arrays |= {"wv_Ax_setup": ("double", Ax), "wv_Px_setup": ("double", Px)}
-        qp = self.qp.osqp_problem(q, lo, hi, Ax, Px)
-        return NativeProblem(defines, arrays, self._model_code("mpc-linear"), qp,
+        return NativeProblem(defines, arrays, self._model_code("mpc-linear"), None,
                              f"mpc-linear for the {self.params.name!r} vehicle")

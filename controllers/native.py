@@ -9,9 +9,10 @@ C sources:
 
 - ``wv_data.h`` / ``wv_data.c``: the problem's constants;
 - ``wv_model.c`` / ``wv_model.h``: the CasADi Functions (``casadi.CodeGenerator``);
-- ``osqp/``: the QP solver, OSQP's own embedded code generation (mode 2: vectors and
-  matrix values are updated in place, the sparsity is fixed), set up on the problem's
-  initial data;
+- the QP solver: ``osqp/`` for the nonlinear MPCs' sparse QP, OSQP's own embedded code
+  generation (mode 2: vectors and matrix values are updated in place, the sparsity is
+  fixed), set up on the problem's initial data; ``daqp/`` for the linear MPC's condensed
+  QP, the dense active-set solver DAQP (vendored C, ``controllers/native/daqp``);
 - ``wievle_ctrl.c`` / ``wievle_ctrl.h``: the step, hand-written, shared by every controller.
 
 The Python controllers call the compiled library through :class:`NativeStep` (ctypes), and
@@ -145,7 +146,9 @@ class NativeProblem:
         name -> ("double" or "int", values): the constant arrays of wv_data.c.
     model : ModelCode
         The CasADi Functions of wv_model.c.
-    qp : OSQPProblem
+    qp : OSQPProblem or None
+        The sparse QP OSQP is generated for; None for the condensed QP on DAQP (the linear
+        MPC: its data are all in ``arrays``).
     description : str
         One line for the generated files' headers.
     """
@@ -153,7 +156,7 @@ class NativeProblem:
     defines: dict[str, int | float]
     arrays: dict[str, tuple[str, np.ndarray]]
     model: ModelCode
-    qp: OSQPProblem
+    qp: OSQPProblem | None
     description: str = ""
     _sources: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
 
@@ -230,6 +233,18 @@ def _glue_files() -> dict[str, str]:
     return {name: (folder / name).read_text() for name in GLUE_FILES}
 
 
+@lru_cache(maxsize=1)
+def daqp_files() -> dict[str, str]:
+    """The vendored DAQP solver (``controllers/native/daqp``) by path inside its folder."""
+    root = resources.files("controllers") / "native" / "daqp"
+    files = {name: (root / name).read_text() for name in ("LICENSE", "README.md")}
+    for sub, suffix in (("src", ".c"), ("include", ".h")):
+        for entry in sorted((root / sub).iterdir(), key=lambda e: e.name):
+            if entry.name.endswith(suffix):
+                files[f"{sub}/{entry.name}"] = entry.read_text()
+    return files
+
+
 def source_files(problem: NativeProblem) -> dict[str, str]:
     """The controller's own C sources (all but OSQP's), by file name; built once."""
     if not problem._sources:
@@ -275,11 +290,24 @@ def _compiler_id(cc: str) -> str:
 
 
 def write_sources(problem: NativeProblem, folder: Path) -> None:
-    """Every source of the controller (its own and OSQP's) into ``folder``."""
+    """Every source of the controller (its own and its QP solver's) into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     for name, text in source_files(problem).items():
         (folder / name).write_text(text)
-    write_osqp(problem, folder / "osqp")
+    if problem.qp is not None:
+        write_osqp(problem, folder / "osqp")
+        return
+    for name, text in daqp_files().items():
+        path = folder / "daqp" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def solver_includes(folder: Path) -> list[str]:
+    """Include flags of the QP solver in a folder written by :func:`write_sources`."""
+    if (folder / "osqp").is_dir():
+        return osqp_includes(folder / "osqp")
+    return [f"-I{folder / 'daqp' / 'include'}"]
 
 
 def cache_key(problem: NativeProblem) -> str:
@@ -287,7 +315,11 @@ def cache_key(problem: NativeProblem) -> str:
     h = hashlib.sha256()
     for name, text in sorted(source_files(problem).items()):
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    h.update(problem.qp.digest())
+    if problem.qp is not None:
+        h.update(problem.qp.digest())
+    else:
+        for name, text in daqp_files().items():
+            h.update(name.encode() + b"\0" + text.encode() + b"\0")
     h.update("\0".join([ca.__version__, osqp.__version__, _compiler_id(compiler()), *CFLAGS,
                         *MODEL_CFLAGS]).encode())
     return h.hexdigest()[:24]
@@ -313,7 +345,7 @@ def build_library(problem: NativeProblem) -> Path:
     with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
         folder = Path(tmp)
         write_sources(problem, folder)
-        includes = [f"-I{folder}", *osqp_includes(folder / "osqp")]
+        includes = [f"-I{folder}", *solver_includes(folder)]
         jobs = compile_jobs(folder)
 
         def compile_one(job: tuple[Path, list[Path], tuple[str, ...]]) -> Path:
@@ -337,13 +369,19 @@ def build_library(problem: NativeProblem) -> Path:
 def compile_jobs(folder: Path) -> list[tuple[Path, list[Path], tuple[str, ...]]]:
     """(source, headers it includes, flags) of every C file of a folder written by
     :func:`write_sources` (the Makefile of ``wievle export`` compiles the same)."""
-    osqp_dir = folder / "osqp"
-    osqp_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [osqp_dir / "osqp_configure.h"]
-    own_headers = sorted(folder.glob("wv*.h")) + [folder / "wievle_ctrl.h"] + sorted(
-        osqp_dir.glob("*workspace.h"))
+    own_headers = sorted(folder.glob("wv*.h")) + [folder / "wievle_ctrl.h"]
+    osqp_dir, daqp_dir = folder / "osqp", folder / "daqp"
+    if osqp_dir.is_dir():
+        solver_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [
+            osqp_dir / "osqp_configure.h"]
+        own_headers += sorted(osqp_dir.glob("*workspace.h"))
+        solver_sources = osqp_sources(osqp_dir)
+    else:
+        solver_headers = sorted((daqp_dir / "include").glob("*.h"))
+        solver_sources = sorted((daqp_dir / "src").glob("*.c"))
     jobs = [(folder / "wv_model.c", [], MODEL_CFLAGS)]
-    jobs += [(source, osqp_headers, CFLAGS) for source in osqp_sources(osqp_dir)]
-    jobs += [(folder / name, own_headers + osqp_headers, CFLAGS)
+    jobs += [(source, solver_headers, CFLAGS) for source in solver_sources]
+    jobs += [(folder / name, own_headers + solver_headers, CFLAGS)
              for name in ("wievle_ctrl.c", "wv_data.c")]
     return jobs
 

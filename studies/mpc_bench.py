@@ -151,7 +151,8 @@ def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None 
                   f"{row['max_ms']:7.2f} {inside:>8s} {row['iterations_median']:5.0f} "
                   f"{row['maxiter_fraction']:8.1%} {cold_s:7.1f} {warm_s:7.2f}  {counts}{split}")
     print("  in C: the step inside the compiled code (model: shooting map, Jacobians and "
-          "observer; QP: OSQP with its updates; medians); iterations: SQP (nmpc*), OSQP ADMM "
+          "observer; QP: OSQP with its updates (nmpc*), the condensed QP's data and DAQP "
+          "(mpc-linear); medians); iterations: SQP (nmpc*), DAQP active-set "
           "(mpc-linear), none (lqr); maxiter: share of steps at the SQP iteration limit; "
           "cold/warm: construction in a fresh process with an empty / the filled compile cache")
     every = max(1, round(config.dt_s * scenario.controller_hz))   # log rate -> MPC rate

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
-from controllers.linear_mpc import riccati_terminal
+from controllers.linear_mpc import LinearMPC, hover_model, riccati_terminal
 from controllers.mpc_config import load_mpc_config
 from controllers.nmpc import NonlinearMPC
 from controllers.prediction import shooting_map
 from models.dynamics import DOF4_IN_DOF6
+from models.environment import Environment, Wall
 from models.params import load_params
 from models.trim import trim
 from wievle_ocp.scenario import load_scenario
@@ -171,3 +172,81 @@ def test_the_nmpc_plan_is_the_ipopt_solution_of_the_ocp_it_states():
                                                    "sb": "yes"})
     ipopt_plan = np.asarray(opti.solve().value(U)).T
     np.testing.assert_allclose(plan, ipopt_plan, rtol=0.0, atol=2e-3)
+
+
+# --------------------------------------------------------------------------- the linear MPC's QP
+
+@pytest.mark.parametrize("yaw_deg, rate_limit, rate_weight",
+                         [(0.0, 0.0, 0.0), (35.0, 0.0, 0.0), (35.0, 0.5, 0.01)])
+def test_the_mpc_linear_plan_is_the_solution_of_the_qp_it_states(yaw_deg, rate_limit,
+                                                                 rate_weight):
+    """The QP of controllers/linear_mpc.py's LinearMPC docstring, written out here with the
+    states as variables (CasADi Opti, IPOPT), against the C step's plan, which solves it
+    condensed (controllers/condensing.py) with DAQP. The start is chosen so that the cost,
+    the thrust box and a soft wall row are all active: the vehicle 0.2 m behind a wall at
+    x = 1 m (free side x < 1, margin = hull radius + wall margin), the target 0.4 m beyond
+    it, a heading 40 deg off the target's, the soft depth floor 0.1 m below (observer off,
+    with and without a thrust-rate cost and limit, the previous thrust the hover trim). The
+    plan must agree to 1e-5 N; a wall row not turned into the error frame, or a condensed
+    gradient without the start's velocities, moves it by newtons."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), disturbance_time_s=0.0,
+                  rate_limit_n=rate_limit, r_rate=rate_weight)
+    env = Environment(depth_min_m=0.5, walls=(Wall(point=(1.0, 0.0), normal=(-1.0, 0.0)),))
+    ctrl = LinearMPC(params, cfg, env)
+    psi = math.radians(yaw_deg)
+    x0 = np.r_[0.63, 0.05, 0.6, 0.0, 0.0, psi, 0.1, -0.05, 0.02, 0.0, 0.0, 0.1]
+    ref = np.array([1.23, 0.3, 0.6, psi + math.radians(40.0)])
+    ctrl.reset(x0)
+    ctrl.step(0.0, x0, ref)
+    plan = ctrl.plan
+
+    N = cfg.horizon
+    Ad, Bd = hover_model(params, cfg.dt_s)
+    Q = np.diag([*cfg.q_position, cfg.q_yaw, *cfg.q_velocity])
+    P_terminal = riccati_terminal(params, cfg)
+    t, hover = params.thrusters, trim(params, 5.0).thrust
+    margin = params.hull.radius_m + cfg.wall_margin_m
+    depth_min = max(env.depth_min_m, cfg.depth_min_m)
+    c, s = math.cos(psi), math.sin(psi)
+    R = np.array([[c, -s], [s, c]])                         # body-yaw axes -> NED
+    e0 = np.r_[R.T @ (x0[0:2] - ref[0:2]), x0[2] - ref[2], x0[5] - ref[3],
+               x0[[6, 7, 8, 11]]]
+    opti = ca.Opti()
+    E, U = opti.variable(8, N + 1), opti.variable(4, N)
+    S = opti.variable(3, N)                                 # depth min, depth max, wall
+    opti.subject_to(E[:, 0] == e0)
+    opti.subject_to(ca.vec(S) >= 0)
+    cost = 0
+    for k in range(N):
+        e = E[:, k + 1]
+        opti.subject_to(e == Ad @ E[:, k] + Bd @ U[:, k])
+        opti.subject_to(opti.bounded(t.t_rev_n - hover, U[:, k], t.t_fwd_n - hover))
+        p_xy = ref[0:2] + R @ e[0:2]
+        z = ref[2] + e[2]
+        opti.subject_to(z + S[0, k] >= depth_min)
+        opti.subject_to(-z + S[1, k] >= -env.depth_max_m if math.isfinite(env.depth_max_m)
+                        else S[1, k] >= 0)
+        n, p0 = np.array([-1.0, 0.0]), np.array([1.0, 0.0])
+        opti.subject_to(ca.dot(n, p_xy - p0) + S[2, k] >= margin)
+        cost += ca.bilin(Q, e, e) if k < N - 1 else ca.bilin(P_terminal, e, e)
+        cost += cfg.r_effort * ca.sumsqr(U[:, k])
+        du = U[:, k] - (U[:, k - 1] if k > 0 else 0.0)     # u_prev = 0: the hover trim
+        cost += cfg.r_rate * ca.sumsqr(du)
+        if rate_limit > 0.0:
+            opti.subject_to(opti.bounded(-rate_limit, du, rate_limit))
+        cost += cfg.slack_l1 * ca.sum1(S[:, k]) + cfg.slack_l2 * ca.sumsqr(S[:, k])
+    opti.minimize(cost)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12,
+                                                   "sb": "yes"})
+    sol = opti.solve()
+    oracle = np.asarray(sol.value(U)).T + hover
+    e_opt = np.asarray(sol.value(E))
+    x_pred = ref[0] + (R @ e_opt[0:2])[0]                 # NED x of every stage
+    assert np.max(x_pred) > 1.0 - margin - 1e-4            # the wall row is active
+    steps = np.abs(np.diff(np.vstack([hover, oracle]), axis=0))
+    if rate_limit > 0.0:                                   # the rate rows are active
+        assert steps.max() > rate_limit - 1e-4
+    else:                                                  # the thrust box is active
+        assert oracle.max() > t.t_fwd_n - 1e-3 or oracle.min() < t.t_rev_n + 1e-3
+    np.testing.assert_allclose(plan, oracle, rtol=0.0, atol=1e-5)

@@ -3,8 +3,10 @@
  *
  * wv_data.h (generated per controller) fixes the problem: sizes, weights, bounds, the
  * constraint pattern, walls and blocks. wv_model.h (CasADi code generation) holds the
- * shooting map and its Jacobians (nonlinear MPC) and the observer's one-step prediction;
- * wv_workspace.h (OSQP code generation, embedded mode 2) the QP solver.
+ * shooting map and its Jacobians (nonlinear MPC) and the observer's one-step prediction.
+ * The QP solver: the nonlinear MPCs' sparse QP on OSQP (wv_workspace.h, OSQP's code
+ * generation, embedded mode 2); the linear MPC's condensed QP on DAQP (daqp/, vendored;
+ * controllers/condensing.py has its formulation).
  */
 #define _POSIX_C_SOURCE 199309L
 #include "wievle_ctrl.h"
@@ -14,10 +16,15 @@
 #include <string.h>
 #include <time.h>
 
-#include "osqp.h"
 #include "wv_data.h"
 #include "wv_model.h"
+#if WV_LINEAR
+#include "daqp/include/api.h"
+#include "daqp/include/daqp.h"
+#else
+#include "osqp.h"
 #include "wv_workspace.h"
+#endif
 
 #define NU 4
 #define TWO_PI 6.283185307179586
@@ -34,20 +41,31 @@ struct wievle_ctrl {
   int obs_has_prev;
   double obs_x[8], obs_T[NU];
   double d_body[4], effort_ref[NU];
+  double cand_u[WV_N * NU];                /* the candidate plan's inputs */
+  int has_cand;
+#if WV_LINEAR
+  /* condensed QP in w = [U, S] (controllers/condensing.py) and DAQP's workspace */
+  DAQPWorkspace daqp;
+  DAQPSettings daqp_settings;
+  DAQPProblem qp;
+  double H[WV_NW * WV_NW], f[WV_NW], A[WV_NGEN * WV_NW], A_last[WV_NGEN * WV_NW];
+  double bu[WV_NW + WV_NGEN], bl[WV_NW + WV_NGEN], w_opt[WV_NW], lam[WV_NW + WV_NGEN];
+  int sense[WV_NW + WV_NGEN], has_daqp;
+  double world_xy[WV_N * 2], cand_world[WV_N * 2];   /* predicted positions (soft rows) */
+#else
   /* solver state: accepted solution z, y (warm start) and the candidate of this step */
   double z[WV_NZ], y[WV_NROWS];
-  int has_z, has_y, fresh;
-  double cand_z[WV_NZ], cand_y[WV_NROWS], cand_world[WV_N * 2];
-  int has_cand;
-  double world_xy[WV_N * 2];               /* linear MPC: predicted positions (soft rows) */
+  int has_y, fresh;
+  double cand_z[WV_NZ], cand_y[WV_NROWS];
   double Ax_last[WV_NA], Px_last[WV_NP];   /* the matrices OSQP holds */
+  int qp_status;                           /* OSQP's status of the last QP */
+#endif
   /* before the last step's decision (for overrun) */
   int before_has_plan, before_index;
   double before_plan[WV_N * NU], before_x[12];
   /* statistics */
   int status, iterations, qp_iterations;
   double solve_ms, model_ms, qp_ms;        /* the step, its model evaluations, its QPs */
-  int qp_status;                           /* OSQP's status of the last QP */
   /* CasADi work memory */
   casadi_int *iw;
   double *w;
@@ -204,6 +222,8 @@ static void soft_rows(const double *xy, double *G, double *g) {
   }
 }
 
+#if !WV_LINEAR
+/* ------------------------------------------------------------------ the sparse QP (OSQP) */
 /* Row bounds from the dynamics constants c (N, nx), soft bounds g and variable bounds. */
 static void row_bounds(const double *cdyn, const double *g, const double *z_lo,
                        const double *z_hi, double *lo, double *hi) {
@@ -295,7 +315,6 @@ static void shift_blocks(const double *z, double *out) {
 #define U0 (WV_N * WV_NX)
 #define S0 (WV_N * (WV_NX + NU))
 
-#if !WV_LINEAR
 /* ------------------------------------------------------------------ nonlinear MPC */
 /* controllers/nmpc.py, NonlinearMPC._solve: Gauss-Newton SQP on the multiple-shooting QP;
    one iteration (real-time iteration) or up to max_iter with a line search. */
@@ -476,6 +495,7 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   }
   memcpy(c->cand_z, z, sizeof z);
   memcpy(c->cand_y, y, sizeof y);
+  memcpy(c->cand_u, z + U0, sizeof c->cand_u);
   c->has_cand = 1;
   *iterations = iters;
   *status = WV_REAL_TIME ? WIEVLE_STATUS_RT : (converged ? WIEVLE_STATUS_OK : WIEVLE_STATUS_MAXITER);
@@ -506,86 +526,156 @@ static void reset_solver(wievle_ctrl *c, const double x0[12]) {
   c->has_y = 0;
   c->fresh = 1;
   c->has_cand = 0;
+  osqp_cold_start(&wv_solver);
 }
 
 #else
 /* ------------------------------------------------------------------ linear MPC */
-/* controllers/linear_mpc.py, LinearMPC._solve: error state in the current-yaw frame,
-   e+ = Ad e + Bd u + Ed d_body, u = T - T_hover. */
-static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
-                 int *status) {
+/* controllers/linear_mpc.py, LinearMPC: error state in the current-yaw frame,
+   e+ = Ad e + Bd u + Ed d_body, u = T - T_hover, condensed (controllers/condensing.py) into
+   a dense QP in w = [U, S]: 1/2 w'Hw + f'w, simple bounds on w, general rows
+   [soft rows; rate rows]; solved by DAQP warm-started with the last working set. */
+#define NUU (WV_N * NU)   /* inputs in w; the slacks follow */
+
+static double daqp_bound(double v) { return fmax(fmin(v, DAQP_INF), -DAQP_INF); }
+
+/* The QP's data at the estimate x and reference ref (f, A, bounds; H is constant). */
+static void dense_data(wievle_ctrl *c, const double x[12], const double ref[4], double e0[8]) {
   static double G[WV_N * WV_NS * 3], Gw[WV_N * WV_NS * 3], g[WV_N * WV_NS];
-  static double cdyn[WV_N * WV_NX], z_lo[WV_NZ], z_hi[WV_NZ], lo[WV_NROWS], hi[WV_NROWS];
-  static double q[WV_NZ], Ax[WV_NA], z_warm[WV_NZ], z_new[WV_NZ], y_new[WV_NROWS];
-  static double A[WV_N * 64], B[WV_N * 32];
-  double e0[8];
   ned_to_yaw(x[5], x[0] - ref[0], x[1] - ref[1], e0);
   e0[2] = x[2] - ref[2];
   e0[3] = wrap_angle(x[5] - ref[3]);
   for (int i = 0; i < 4; ++i) e0[4 + i] = x[DOF4[4 + i]];
-  /* soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1] */
-  soft_rows(c->world_xy, Gw, g);
-  for (int r = 0; r < WV_N * WV_NS; ++r) {
-    const double *gw = Gw + 3 * r;
-    ned_to_yaw(x[5], gw[0], gw[1], G + 3 * r);   /* the row times R: R^T applied to it */
-    G[3 * r + 2] = gw[2];
-    g[r] -= gw[0] * ref[0] + gw[1] * ref[1] + gw[2] * ref[2];
-  }
-  double cd[8];
-  for (int i = 0; i < 8; ++i) {
+  const double *d = c->d_body;
+  /* gradient: f_U = F_e0 e0 + F_d d + q_U (effort centred on T_ref, rate on T_prev) */
+  for (int i = 0; i < NUU; ++i) {
     double s = 0.0;
-    for (int j = 0; j < 4; ++j) s += wv_Ed[i * 4 + j] * c->d_body[j];
-    cd[i] = -s;
+    for (int j = 0; j < 8; ++j) s += wv_f_e0[i * 8 + j] * e0[j];
+    for (int j = 0; j < 4; ++j) s += wv_f_d[i * 4 + j] * d[j];
+    int k = i / NU, j = i % NU;
+    s -= 2.0 * WV_EFFORT_WEIGHT * (c->effort_ref[j] - wv_hover_nominal[j]);
+    if (k == 0) s -= 2.0 * WV_RATE_WEIGHT * (c->t_prev[j] - wv_hover_nominal[j]);
+    c->f[i] = s;
   }
-  for (int k = 0; k < WV_N; ++k) memcpy(cdyn + 8 * k, cd, sizeof cd);
-  for (int i = 0; i < 8; ++i) {
-    double s = 0.0;
-    for (int j = 0; j < 8; ++j) s += wv_Ad[i * 8 + j] * e0[j];
-    cdyn[i] -= s;
-  }
+  for (int i = NUU; i < WV_NW; ++i) c->f[i] = WV_SLACK_L1;
+  /* simple bounds: thrust box (with health), the first input within the rate of the last
+     thrust, slacks >= 0 */
   double lo_t[NU], hi_t[NU];
   thrust_bounds(c, lo_t, hi_t);
-  for (int i = 0; i < U0; ++i) { z_lo[i] = -INFINITY; z_hi[i] = INFINITY; }
   for (int k = 0; k < WV_N; ++k)
     for (int j = 0; j < NU; ++j) {
-      z_lo[U0 + k * NU + j] = lo_t[j] - wv_hover_nominal[j];
-      z_hi[U0 + k * NU + j] = hi_t[j] - wv_hover_nominal[j];
+      c->bl[k * NU + j] = lo_t[j] - wv_hover_nominal[j];
+      c->bu[k * NU + j] = hi_t[j] - wv_hover_nominal[j];
     }
-  for (int i = S0; i < WV_NZ; ++i) { z_lo[i] = 0.0; z_hi[i] = INFINITY; }
-  row_bounds(cdyn, g, z_lo, z_hi, lo, hi);
   if (WV_RATE_LIMIT_N > 0.0)
     for (int j = 0; j < NU; ++j) {
       double du_prev = c->t_prev[j] - wv_hover_nominal[j];
-      double box_lo = lo[WV_R_BOX + U0 + j], box_hi = hi[WV_R_BOX + U0 + j];
-      lo[WV_R_BOX + U0 + j] = fmin(fmax(box_lo, du_prev - WV_RATE_LIMIT_N), box_hi);
-      hi[WV_R_BOX + U0 + j] = fmax(fmin(box_hi, du_prev + WV_RATE_LIMIT_N), box_lo);
+      double box_lo = c->bl[j], box_hi = c->bu[j];
+      c->bl[j] = fmin(fmax(box_lo, du_prev - WV_RATE_LIMIT_N), box_hi);
+      c->bu[j] = fmax(fmin(box_hi, du_prev + WV_RATE_LIMIT_N), box_lo);
     }
-  memset(q, 0, sizeof q);
-  for (int i = S0; i < WV_NZ; ++i) q[i] = WV_SLACK_L1;
-  for (int j = 0; j < NU; ++j) q[U0 + j] -= 2.0 * WV_RATE_WEIGHT * (c->t_prev[j] - wv_hover_nominal[j]);
-  for (int k = 0; k < WV_N; ++k)
-    for (int j = 0; j < NU; ++j)
-      q[U0 + k * NU + j] -= 2.0 * WV_EFFORT_WEIGHT * (c->effort_ref[j] - wv_hover_nominal[j]);
-  for (int k = 0; k < WV_N; ++k) {
-    memcpy(A + 64 * k, wv_Ad, sizeof(double) * 64);
-    memcpy(B + 32 * k, wv_Bd, sizeof(double) * 32);
+  for (int i = NUU; i < WV_NW; ++i) { c->bl[i] = 0.0; c->bu[i] = DAQP_INF; }
+  /* soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1], on the
+     condensed positions p_k = P0_k e0 + PU_k U + PD_k d */
+  soft_rows(c->world_xy, Gw, g);
+  memset(c->A, 0, sizeof c->A);
+  for (int r = 0; r < WV_N * WV_NS; ++r) {
+    const double *gw = Gw + 3 * r;
+    double *Gr = G + 3 * r, *row = c->A + r * WV_NW;
+    ned_to_yaw(x[5], gw[0], gw[1], Gr);   /* the row times R: R^T applied to it */
+    Gr[2] = gw[2];
+    double rhs = g[r] - (gw[0] * ref[0] + gw[1] * ref[1] + gw[2] * ref[2]);
+    int k = r / WV_NS;
+    for (int a = 0; a < 3; ++a) {
+      if (Gr[a] == 0.0) continue;
+      const double *pu = wv_pos_u + (k * 3 + a) * NUU;
+      for (int i = 0; i < NUU; ++i) row[i] += Gr[a] * pu[i];
+      double p = 0.0;
+      for (int j = 0; j < 8; ++j) p += wv_pos_e0[(k * 3 + a) * 8 + j] * e0[j];
+      for (int j = 0; j < 4; ++j) p += wv_pos_d[(k * 3 + a) * 4 + j] * d[j];
+      rhs -= Gr[a] * p;
+    }
+    row[NUU + r] = 1.0;
+    c->bl[WV_NW + r] = daqp_bound(rhs);
+    c->bu[WV_NW + r] = DAQP_INF;
   }
-  matrix_values(A, B, G, Ax);
-  if (c->has_z) shift_blocks(c->z, z_warm);
-  int qp_iters = 0;
-  int ok = qp_solve(c, q, lo, hi, Ax, NULL, c->has_z ? z_warm : NULL,
-                    (c->has_z && c->has_y) ? c->y : NULL, z_new, y_new, &qp_iters);
-  c->qp_iterations = qp_iters;
-  *iterations = qp_iters;
+  for (int r = 0; r < WV_N_RATE; ++r) {   /* -rate <= u_{k+1} - u_k <= rate, k = 0..N-2 */
+    double *row = c->A + (WV_N * WV_NS + r) * WV_NW;
+    row[NU + r] = 1.0;
+    row[r] = -1.0;
+    c->bl[WV_NW + WV_N * WV_NS + r] = -WV_RATE_LIMIT_N;
+    c->bu[WV_NW + WV_N * WV_NS + r] = WV_RATE_LIMIT_N;
+  }
+}
+
+static int dense_setup(wievle_ctrl *c, const double x0[12]) {
+  double e0[8], ref[4] = {x0[0], x0[1], x0[2], x0[5]};
+  memcpy(c->H, wv_H, sizeof c->H);
+  dense_data(c, x0, ref, e0);   /* any valid data: every step updates all but H */
+  c->qp.n = WV_NW;
+  c->qp.m = WV_NW + WV_NGEN;
+  c->qp.ms = WV_NW;
+  c->qp.H = c->H; c->qp.f = c->f; c->qp.A = c->A;
+  c->qp.bupper = c->bu; c->qp.blower = c->bl; c->qp.sense = c->sense;
+  c->qp.break_points = NULL; c->qp.nh = 0; c->qp.problem_type = 0;
+  daqp_default_settings(&c->daqp_settings);
+  c->daqp_settings.iter_limit = WV_QP_ITER_LIMIT;
+  c->daqp.settings = &c->daqp_settings;
+  if (setup_daqp(&c->qp, &c->daqp, NULL) < 0) return 0;
+  memcpy(c->A_last, c->A, sizeof c->A);
+  c->has_daqp = 1;
+  return 1;
+}
+
+static void dense_free(wievle_ctrl *c) {
+  if (!c->has_daqp) return;
+  c->daqp.settings = NULL;   /* ours, not DAQP's to free */
+  free_daqp_workspace(&c->daqp);
+  free_daqp_ldp(&c->daqp);
+  c->has_daqp = 0;
+}
+
+static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
+                 int *status) {
+  double e0[8], tic = now_ms();
+  dense_data(c, x, ref, e0);
   *status = WIEVLE_STATUS_OK;
-  if (!ok) { c->has_cand = 0; return 0; }
-  memcpy(c->cand_z, z_new, sizeof z_new);
-  memcpy(c->cand_y, y_new, sizeof y_new);
+  *iterations = c->qp_iterations = 0;
+  c->has_cand = 0;
+  if (!all_finite(c->f, WV_NW) || !all_finite(c->A, WV_NGEN * WV_NW)) {
+    c->qp_ms += now_ms() - tic;
+    return 0;
+  }
+  int mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
+  if (memcmp(c->A, c->A_last, sizeof c->A) != 0) {   /* walls turn with the error frame */
+    mask |= DAQP_UPDATE_M;
+    memcpy(c->A_last, c->A, sizeof c->A);
+  }
+  DAQPResult res;
+  res.x = c->w_opt;
+  res.lam = c->lam;
+  int flag = daqp_update_ldp(mask, &c->daqp, &c->qp);
+  if (flag >= 0) daqp_solve(&res, &c->daqp);
+  c->qp_ms += now_ms() - tic;
+  if (flag < 0 || res.exitflag < 0 || !all_finite(c->w_opt, WV_NW)) {
+    reset_daqp_workspace(&c->daqp);   /* a failed solve leaves no working set to reuse */
+    return 0;
+  }
+  *iterations = c->qp_iterations = res.iter;
+  memcpy(c->cand_u, c->w_opt, sizeof c->cand_u);
   for (int k = 0; k < WV_N; ++k) {   /* predicted earth positions: p_ref + R e */
-    double p[2];
-    yaw_to_ned(x[5], z_new[k * 8], z_new[k * 8 + 1], p);
-    c->cand_world[2 * k] = ref[0] + p[0];
-    c->cand_world[2 * k + 1] = ref[1] + p[1];
+    double e[2];
+    for (int a = 0; a < 2; ++a) {
+      double p = 0.0;
+      for (int j = 0; j < 8; ++j) p += wv_pos_e0[(k * 3 + a) * 8 + j] * e0[j];
+      for (int j = 0; j < 4; ++j) p += wv_pos_d[(k * 3 + a) * 4 + j] * c->d_body[j];
+      for (int i = 0; i < NUU; ++i) p += wv_pos_u[(k * 3 + a) * NUU + i] * c->w_opt[i];
+      e[a] = p;
+    }
+    double pw[2];
+    yaw_to_ned(x[5], e[0], e[1], pw);
+    c->cand_world[2 * k] = ref[0] + pw[0];
+    c->cand_world[2 * k + 1] = ref[1] + pw[1];
   }
   c->has_cand = 1;
   return 1;
@@ -596,9 +686,6 @@ static void shift_world(double *w) {
 }
 
 static void commit(wievle_ctrl *c) {
-  memcpy(c->z, c->cand_z, sizeof c->z);
-  memcpy(c->y, c->cand_y, sizeof c->y);
-  c->has_z = c->has_y = 1;
   memcpy(c->world_xy, c->cand_world, sizeof c->world_xy);
   shift_world(c->world_xy);
 }
@@ -606,7 +693,8 @@ static void commit(wievle_ctrl *c) {
 static void discard(wievle_ctrl *c) { shift_world(c->world_xy); }
 
 static void reset_solver(wievle_ctrl *c, const double x0[12]) {
-  c->has_z = c->has_y = c->has_cand = 0;
+  c->has_cand = 0;
+  if (c->has_daqp) reset_daqp_workspace(&c->daqp);
   for (int k = 0; k < WV_N; ++k) { c->world_xy[2 * k] = x0[0]; c->world_xy[2 * k + 1] = x0[1]; }
 }
 #endif
@@ -615,7 +703,7 @@ static void reset_solver(wievle_ctrl *c, const double x0[12]) {
 static void plan_from_candidate(wievle_ctrl *c) {
   for (int k = 0; k < WV_N; ++k)
     for (int j = 0; j < NU; ++j)
-      c->plan[k * NU + j] = c->cand_z[U0 + k * NU + j] + (WV_LINEAR ? wv_hover_nominal[j] : 0.0);
+      c->plan[k * NU + j] = c->cand_u[k * NU + j] + (WV_LINEAR ? wv_hover_nominal[j] : 0.0);
 }
 
 /* ------------------------------------------------------------------ HorizonController */
@@ -671,12 +759,18 @@ wievle_ctrl *wievle_ctrl_new(void) {
   c->iw = (casadi_int *)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
   c->w = (double *)calloc((size_t)sz_w + 1, sizeof(double));
   if (!c->arg || !c->res || !c->iw || !c->w) { wievle_ctrl_free(c); return NULL; }
-  memcpy(c->Ax_last, wv_Ax_setup, sizeof c->Ax_last);
-  memcpy(c->Px_last, wv_Px_setup, sizeof c->Px_last);
   ++g_instances;
   for (int j = 0; j < NU; ++j) c->health[j] = 1.0;
   memcpy(c->hover, wv_hover_nominal, sizeof c->hover);
+  memcpy(c->t_prev, c->hover, sizeof c->t_prev);
+  memcpy(c->effort_ref, c->hover, sizeof c->effort_ref);
   double x0[12] = {0.0, 0.0, WV_HOVER_DEPTH, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+#if WV_LINEAR
+  if (!dense_setup(c, x0)) { wievle_ctrl_free(c); return NULL; }
+#else
+  memcpy(c->Ax_last, wv_Ax_setup, sizeof c->Ax_last);
+  memcpy(c->Px_last, wv_Px_setup, sizeof c->Px_last);
+#endif
   wievle_ctrl_reset(c, x0);
   return c;
 }
@@ -684,6 +778,9 @@ wievle_ctrl *wievle_ctrl_new(void) {
 void wievle_ctrl_free(wievle_ctrl *c) {
   if (c == NULL) return;
   if (c->arg && c->res && c->iw && c->w) --g_instances;
+#if WV_LINEAR
+  dense_free(c);
+#endif
   free(c->arg); free(c->res); free(c->iw); free(c->w);
   free(c);
 }
@@ -711,7 +808,6 @@ int wievle_ctrl_reset(wievle_ctrl *c, const double x0_in[12]) {
   c->before_index = 0;
   memcpy(c->before_x, x0, sizeof c->before_x);
   /* a run starts from a cold solver, whatever the previous run left in it */
-  osqp_cold_start(&wv_solver);
   reset_solver(c, x0);
   return bad ? WIEVLE_CTRL_BAD_STATE : 0;
 }
