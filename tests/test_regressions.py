@@ -67,11 +67,12 @@ def test_every_planned_thrust_is_inside_the_bounds_before_the_final_clip(control
     simulate(scenario, ctrl)
     planned = np.concatenate(plans)
     lo, hi = params.thrusters.t_rev_n, params.thrusters.t_fwd_n
-    # OSQP stops at eps_abs + eps_rel |A z| on every row (the box rows too): a plan may
-    # leave the box by that much (0.054 N at 53 N, eps 1e-3), a plan without the bounds
-    # by newtons.
+    # OSQP (nmpc-rt) stops at eps_abs + eps_rel |A z| on every row (the box rows too): a
+    # plan may leave the box by that much (0.054 N at 53 N, eps 1e-3). DAQP (mpc-linear)
+    # holds its simple bounds exactly (an active bound is fixed at its value). A plan
+    # without the bounds leaves them by newtons.
     eps = ctrl.config.osqp_eps
-    tol = eps + eps * max(abs(lo), hi)
+    tol = 1e-6 if controller == "mpc-linear" else eps + eps * max(abs(lo), hi)
     assert len(plans) > 20
     assert planned.min() >= lo - tol and planned.max() <= hi + tol
     assert planned.max() >= hi - 0.2       # the bound is active: the test can see it go
