@@ -1,7 +1,10 @@
 """Navigation: sensor models and the INS-style EKF that replaces GPS underwater.
 
+- :mod:`estimation.aiding`: an aiding sensor as one object (figures, sampling, measurement
+  model, what it observes) and the registry of them, ``AIDING_SENSORS``.
 - :mod:`estimation.sensors`: IMU (``mems``, ``tactical``), depth, DVL, compass and surface
   GPS specs and seeded models; :class:`~estimation.sensors.SensorRig` samples a suite.
+- :mod:`estimation.error_state`: the filter's 17-component error state.
 - :mod:`estimation.ekf`: the error-state INS/EKF on filterpy (:class:`~estimation.ekf.InsEkf`).
 - :mod:`estimation.navigation`: sensors + filter on a true trajectory, per step
   (:class:`~estimation.navigation.Navigator`) or in one batch
@@ -11,6 +14,7 @@
   package, which depends on nothing above :mod:`models`.
 """
 
+from estimation.aiding import AIDING_SENSORS, AidingSensor, register
 from estimation.config import EstimatorConfig, estimator_config
 from estimation.ekf import FilterTuning, InsEkf, NavState
 from estimation.navigation import Navigator, NavRun, run_navigation
@@ -28,9 +32,11 @@ from estimation.sensors import (
 )
 
 __all__ = [
+    "AIDING_SENSORS",
     "GPS_CONDITIONS",
     "IMU_PRESETS",
     "SUITES",
+    "AidingSensor",
     "CompassSpec",
     "DepthSpec",
     "DvlSpec",
@@ -45,5 +51,6 @@ __all__ = [
     "SensorRig",
     "SensorSpecs",
     "estimator_config",
+    "register",
     "run_navigation",
 ]

@@ -66,8 +66,7 @@ class EstimatorConfig:
         """The sensors this entry describes."""
         specs = SensorSpecs.preset(self.imu, self.suite, self.gps,
                                    seabed_depth_m=float(self.seabed_depth_m))
-        return replace(specs, gps=replace(specs.gps,
-                                          flicker_start_s=float(self.flicker_start_s)))
+        return specs.with_sensor(replace(specs.gps, flicker_start_s=float(self.flicker_start_s)))
 
 
 def estimator_config(value: Any = None, where: str = "estimator") -> EstimatorConfig:

@@ -115,15 +115,12 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.special import gammaincinv
 
+from estimation.aiding import BODY_VELOCITY
+from estimation.error_state import BA_, BC_, BD_, BG_, N_ERROR, P_, TH_, V_
 from estimation.geometry import rot_to_euler, rot_to_quat, tilt_heading_exp, tilt_heading_log
 from estimation.sensors import SensorSpecs
 from models.rotations import body_to_ned, skew, wrap_angle
 
-N_ERROR = 17
-ERROR_STATE_NAMES = ("dpx", "dpy", "dpz", "dvx", "dvy", "dvz", "dthx", "dthy", "dthz",
-                     "dbax", "dbay", "dbaz", "dbgx", "dbgy", "dbgz", "dbd", "dbc")
-P_, V_, TH_, BA_, BG_ = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
-BD_, BC_ = 15, 16
 _I3 = np.eye(3)
 
 
@@ -202,69 +199,8 @@ class NavState:
 
 
 def velocity_aided(specs: SensorSpecs) -> bool:
-    """Whether a suite measures the velocity (the DVL): selects the velocity error form."""
-    return "dvl" in specs.suite
-
-
-# --------------------------------------------------------------------------- measurements
-
-def h_depth(nav: NavState) -> tuple[np.ndarray, np.ndarray]:
-    """Depth z + offset [m] and its Jacobian (1, 17) with respect to the error state."""
-    H = np.zeros((1, N_ERROR))
-    H[0, 2] = H[0, BD_] = 1.0
-    return np.array([nav.p[2] + nav.bd]), H
-
-
-def h_compass(nav: NavState) -> tuple[np.ndarray, np.ndarray]:
-    """Heading psi + bias [rad] and its Jacobian (1, 17).
-
-    psi = atan2(R21, R11); with R = (I + [dth x]) R_hat,
-    d psi / d dth = [-R11 R31, -R21 R31, R11^2 + R21^2] / (R11^2 + R21^2).
-    """
-    R = nav.R
-    d = R[0, 0] ** 2 + R[1, 0] ** 2
-    H = np.zeros((1, N_ERROR))
-    H[0, 6] = -R[0, 0] * R[2, 0] / d
-    H[0, 7] = -R[1, 0] * R[2, 0] / d
-    H[0, 8] = 1.0
-    H[0, BC_] = 1.0
-    return np.array([wrap_angle(math.atan2(R[1, 0], R[0, 0]) + nav.bc)]), H
-
-
-def h_dvl(nav: NavState) -> tuple[np.ndarray, np.ndarray]:
-    """Body velocity R^T v [m/s] and its Jacobian (3, 17).
-
-    Invariant velocity error (E the attitude-error rotation, R = E R_hat):
-    R^T v = R_hat^T E^T (E v_hat + dv) = R_hat^T v_hat + R_hat^T E^T dv, so the DVL does not
-    see the attitude error at all (H = R^T on dv). Additive: H = [R^T on dv, R^T [v x] on dth].
-    """
-    H = np.zeros((3, N_ERROR))
-    Rt = nav.R.T
-    H[:, V_] = Rt
-    if not nav.invariant_velocity:
-        H[:, TH_] = Rt @ skew(nav.v)
-    return Rt @ nav.v, H
-
-
-def h_gps(nav: NavState) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal position [x, y] [m] and its Jacobian (2, 17)."""
-    H = np.zeros((2, N_ERROR))
-    H[0, 0] = H[1, 1] = 1.0
-    return nav.p[0:2].copy(), H
-
-
-MEASUREMENTS = {"depth": h_depth, "compass": h_compass, "dvl": h_dvl, "gps": h_gps}
-ANGLE_SENSORS = frozenset({"compass"})
-
-
-def measurement_noise(specs: SensorSpecs) -> dict[str, np.ndarray]:
-    """Measurement covariance R of each aiding sensor, from its spec."""
-    return {
-        "depth": np.array([[specs.depth.variance]]),
-        "compass": np.array([[specs.compass.noise_rad ** 2]]),
-        "dvl": specs.dvl.noise_m_s ** 2 * np.eye(3),
-        "gps": specs.gps.noise_m ** 2 * np.eye(2),
-    }
+    """Whether a suite measures a body velocity (the DVL): selects the velocity error form."""
+    return any(set(specs.sensor(name).observes) & set(BODY_VELOCITY) for name in specs.suite)
 
 
 # --------------------------------------------------------------------------- tuning
@@ -510,6 +446,9 @@ class InsEkf:
     ----------
     kf : filterpy.kalman.ExtendedKalmanFilter
         Its ``x`` is the error state (zero between updates), ``P`` the covariance.
+    aiding : dict
+        Sensor name -> its :class:`~estimation.aiding.AidingSensor` (``specs.aiding``): the
+        measurement model, noise and dimension the filter gates and fuses it with.
     sensors : dict of SensorLog
         Accepted / rejected counts and NIS per sensor.
     divergence : list of DivergenceEvent
@@ -532,8 +471,10 @@ class InsEkf:
         self.kf.P = initial_covariance(specs, tuning)
         self._variance_cap = tuning.recovery_cap_sigmas**2 * np.diag(self.kf.P)
         self._variance_cap[0:2] = np.inf
-        self.R_meas = measurement_noise(specs)
-        self._gate = {m: chi2_quantile(tuning.gate_probability, m) for m in (1, 2, 3)}
+        self.aiding = {s.name: s for s in specs.aiding}
+        self.R_meas = {name: s.noise_covariance() for name, s in self.aiding.items()}
+        self._gate = {m: chi2_quantile(tuning.gate_probability, m)
+                      for m in sorted({s.dim for s in specs.aiding})}
         imu = specs.imu
         self._accel_psd = imu.accel_noise_density**2
         self._gyro_psd = imu.gyro_noise_density**2
@@ -543,10 +484,10 @@ class InsEkf:
         self._qc_base[TH_, TH_] = self._gyro_psd * _I3
         self._qc_base[BA_, BA_] = imu.accel_bias_walk**2 * _I3
         self._qc_base[BG_, BG_] = imu.gyro_bias_walk**2 * _I3
-        self.sensors = {name: SensorLog() for name in MEASUREMENTS}
+        self.sensors = {name: SensorLog() for name in self.aiding}
         self.divergence: list[DivergenceEvent] = []
         self.repairs = 0
-        self._runs = {name: _RejectionRun() for name in MEASUREMENTS}
+        self._runs = {name: _RejectionRun() for name in self.aiding}
         self.t = 0.0
         self._omega = (0.0, 0.0, 0.0)
         self._acc_t = 0.0
@@ -762,13 +703,13 @@ class InsEkf:
         Parameters
         ----------
         name : str
-            "depth", "compass", "dvl" or "gps".
+            An aiding sensor of the specs ("depth", "compass", "dvl", "gps", ...).
         z : array
             The measurement.
         nav : NavState, optional
             Nominal state to predict from (default: the current one).
         """
-        h, H = MEASUREMENTS[name](self.nav if nav is None else nav)
+        h, H = self.aiding[name].h(self.nav if nav is None else nav)
         return self._innovation(name, z, h, H @ self.P @ H.T)
 
     def _innovation(self, name: str, z: np.ndarray, h: np.ndarray, HPH: np.ndarray
@@ -776,7 +717,7 @@ class InsEkf:
         """y = z - h (angles wrapped), S = H P H^T + R and NIS = y^T S^-1 y (Bar-Shalom
         2001 §5.4.2): the one computation behind :meth:`innovation` and the gate."""
         y = np.asarray(z, dtype=float).ravel() - h
-        if name in ANGLE_SENSORS:
+        if self.aiding[name].angle:
             y = wrap_angle(y)
         S = HPH + self.R_meas[name]
         if len(y) == 1:
@@ -799,7 +740,8 @@ class InsEkf:
         t : float
             Time [s] (for the logs).
         observations : dict
-            Sensor name ("depth", "compass", "dvl", "gps") -> measurement (1, 1, 3, 2 values).
+            Sensor name -> measurement (its ``dim`` values: depth 1, compass 1, DVL 3,
+            GPS 2).
 
         Returns
         -------
@@ -819,7 +761,7 @@ class InsEkf:
         if not observations:
             self._condition()
             return dict.fromkeys(refused, False)
-        predicted = {name: MEASUREMENTS[name](nav) for name in observations}
+        predicted = {name: self.aiding[name].h(nav) for name in observations}
         H_all = np.vstack([H for _, H in predicted.values()])
         S_all = H_all @ self.kf.P @ H_all.T
         accepted: dict[str, bool] = {}
@@ -848,7 +790,7 @@ class InsEkf:
                 z_acc.append(h + y)            # so that the residual z - h is y
                 h_acc.append(h)
                 r_acc.append(self.R_meas[name])
-                angle += [name in ANGLE_SENSORS] * m
+                angle += [self.aiding[name].angle] * m
             i += m
         if rows:
             self._update(t, np.concatenate(z_acc), np.concatenate(h_acc), H_all[rows],
@@ -863,7 +805,7 @@ class InsEkf:
         agree = False
         if run.y is not None:
             d = y - run.y
-            if name in ANGLE_SENSORS:
+            if self.aiding[name].angle:
                 d = wrap_angle(d)
             agree = float(d @ np.linalg.solve(S + run.S, d)) <= self._gate[len(y)]
         run.agreeing = run.agreeing + 1 if agree else 1

@@ -194,7 +194,7 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
 
     def log(i: int, k: int) -> None:
         truth = NavState(states[k, 0:3], v_true[i], R_true[i], bias_a[k], bias_g[k],
-                         rig.depth.offset, rig.compass.bias)
+                         rig.sensors["depth"].offset, rig.sensors["compass"].bias)
         P = ekf.P
         e = truth.minus(ekf.nav)
         error[i] = e

@@ -41,7 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from estimation.sensors import AIDING_SENSORS, SensorSpecs
+from estimation.aiding import AIDING_SENSORS
+from estimation.sensors import SensorSpecs
+from models.rotations import wrap_angle
 from models.validation import Fields, InputError
 
 FAULT_KINDS = ("dropout", "frozen", "nan", "step", "outliers")
@@ -49,8 +51,6 @@ SIZED = ("step", "outliers")
 FROZEN_SAMPLES = 25
 STALE_PERIODS = 5
 STALE_MIN_S = 1.0
-_NOISE_FIELD = {"depth": "noise_m", "compass": "noise_rad", "dvl": "noise_m_s",
-                "gps": "noise_m"}
 
 
 class SensorFaultError(InputError):
@@ -64,14 +64,14 @@ class SensorFault:
     Attributes
     ----------
     sensor : str
-        One of ``AIDING_SENSORS``.
+        A registered aiding sensor (``estimation.aiding.AIDING_SENSORS``).
     kind : str
         One of ``FAULT_KINDS``.
     at, duration : float
         Start and length [s] (``inf``: to the end).
     offset : float
         ``step``: added to every component; ``outliers``: the size of a jump; SI (m, rad
-        or m/s).
+        or m/s; an angle sensor's value is given in degrees in a scenario file).
     probability : float
         ``outliers``: probability that a reading jumps.
     """
@@ -120,7 +120,7 @@ def sensor_faults(entries: Sequence[Any], duration_s: float, where: str = "senso
                 raise check.fail(f"{here}.value", f"missing (a {kind!r} fault needs its "
                                  "size)")
             value = check.number(entry["value"], f"{here}.value")
-            offset = math.radians(value) if sensor == "compass" else value
+            offset = math.radians(value) if AIDING_SENSORS[sensor].angle else value
         elif "value" in entry:
             raise check.fail(f"{here}.value", f"only a 'step' or 'outliers' fault has a "
                              f"value, not {kind!r}")
@@ -184,13 +184,12 @@ class SensorFaultInjector:
                 direction = self._rng.standard_normal((len(jump), values.shape[1]))
                 direction /= np.linalg.norm(direction, axis=1, keepdims=True)
                 values[jump] += fault.offset * direction
-                if fault.sensor == "compass":
-                    values[jump] = np.arctan2(np.sin(values[jump]), np.cos(values[jump]))
+                if AIDING_SENSORS[fault.sensor].angle:
+                    values[jump] = wrap_angle(values[jump])
             elif fault.kind == "step":
                 values[active] += fault.offset
-                if fault.sensor == "compass":
-                    values[active] = np.arctan2(np.sin(values[active]),
-                                                np.cos(values[active]))
+                if AIDING_SENSORS[fault.sensor].angle:
+                    values[active] = wrap_angle(values[active])
             else:   # frozen: the last reading before the fault (or its first one)
                 held = self._held.setdefault(n, values[np.nonzero(active)[0][0]].copy())
                 values[active] = held
@@ -233,11 +232,10 @@ class SensorMonitor:
     """
 
     def __init__(self, specs: SensorSpecs) -> None:
-        watched = [name for name in specs.suite if name != "gps"]
-        self.stale_s = {name: max(STALE_MIN_S, STALE_PERIODS / getattr(specs, name).rate_hz)
+        watched = [name for name in specs.suite if not specs.sensor(name).surface_only]
+        self.stale_s = {name: max(STALE_MIN_S, STALE_PERIODS / specs.sensor(name).rate_hz)
                         for name in watched}
-        self._noisy = {name: getattr(getattr(specs, name), _NOISE_FIELD[name]) > 0.0
-                       for name in watched}
+        self._noisy = {name: specs.sensor(name).noisy for name in watched}
         self.non_finite = dict.fromkeys(specs.suite, 0)
         self.lost: dict[str, str | None] = dict.fromkeys(watched)
         self.events: list[SensorEvent] = []

@@ -2,9 +2,13 @@
 
 Every sensor is a frozen ``*Spec`` dataclass (what the datasheet says, SI units) and a
 small stateful class that turns true states into measurements with randomness from its own
-:class:`numpy.random.SeedSequence` child. :class:`SensorRig` owns one of each and samples
-them on the IMU clock, so the same seed gives the same IMU noise whichever aiding sensors a
-suite uses (common random numbers: suites are compared on the same noise).
+:class:`numpy.random.SeedSequence` child. The aiding sensors' specs are
+:class:`~estimation.aiding.AidingSensor` objects: each also holds its measurement model for
+the filter (``h``), what it observes and its noise, and is registered in
+:data:`~estimation.aiding.AIDING_SENSORS`, which :class:`SensorRig`, the filter and the
+studies iterate over. :class:`SensorRig` owns one of each and samples them on the IMU
+clock, so the same seed gives the same IMU noise whichever aiding sensors a suite uses
+(common random numbers: suites are compared on the same noise).
 
 The IMU is an *integrating* IMU: per sample interval it reports the angle increment
 ``dtheta`` [rad] and the velocity increment ``dvel`` [m/s] (the ADIS16495's delta-angle /
@@ -47,13 +51,15 @@ from a datasheet; the reason follows each.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
 
 import numpy as np
 
+from estimation.aiding import AIDING_SENSORS, AidingSensor, register
+from estimation.error_state import BC_, BD_, N_ERROR, TH_, V_
 from estimation.geometry import rot_exp, rot_log
-from models.rotations import body_to_ned, wrap_angle
+from models.rotations import body_to_ned, skew, wrap_angle
 from models.validation import Fields, InputError
 
 DEG = math.pi / 180.0
@@ -61,7 +67,6 @@ DEG_PER_H = DEG / 3600.0
 G0 = 9.80665                 # standard gravity, for the mg / ug datasheet units
 MG = 1e-3 * G0
 UG = 1e-6 * G0
-AIDING_SENSORS = ("depth", "compass", "dvl", "gps")
 
 
 class SensorSpecError(InputError):
@@ -144,8 +149,9 @@ class ImuSpec:
 
 
 @dataclass(frozen=True)
-class DepthSpec:
-    """Pressure depth sensor.
+class DepthSpec(AidingSensor):
+    """Pressure depth sensor: z + offset + noise, quantised (the filter carries the offset,
+    error state ``dbd``).
 
     Attributes
     ----------
@@ -172,13 +178,36 @@ class DepthSpec:
         """Measurement variance the filter uses: noise^2 + resolution^2 / 12 [m^2]."""
         return self.noise_m**2 + self.resolution_m**2 / 12.0
 
+    name: ClassVar[str] = "depth"
+    dim: ClassVar[int] = 1
+    observes: ClassVar[tuple[int, ...]] = (2,)          # z
+
     def ideal(self) -> DepthSpec:
         """No noise, no quantisation, no offset."""
         return replace(self, noise_m=0.0, resolution_m=0.0, offset_m=0.0)
 
+    def noise_covariance(self) -> np.ndarray:
+        """[[variance]]."""
+        return np.array([[self.variance]])
+
+    @property
+    def noisy(self) -> bool:
+        """noise_m > 0."""
+        return self.noise_m > 0.0
+
+    def sampler(self, seed: np.random.SeedSequence) -> DepthSensor:
+        """A :class:`DepthSensor` (draws this run's offset)."""
+        return DepthSensor(self, seed)
+
+    def h(self, nav: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Depth z + offset [m] and its Jacobian (1, 17) with respect to the error state."""
+        H = np.zeros((1, N_ERROR))
+        H[0, 2] = H[0, BD_] = 1.0
+        return np.array([nav.p[2] + nav.bd]), H
+
 
 @dataclass(frozen=True)
-class DvlSpec:
+class DvlSpec(AidingSensor):
     """Doppler velocity log, bottom track, body-frame velocity over ground.
 
     Mounted at the centre and aligned with {B} (lever arm and misalignment calibrated
@@ -210,14 +239,47 @@ class DvlSpec:
         if self.min_altitude_m >= self.max_altitude_m:
             raise _check(self).fail("min_altitude_m", "must be below max_altitude_m")
 
+    name: ClassVar[str] = "dvl"
+    dim: ClassVar[int] = 3
+    observes: ClassVar[tuple[int, ...]] = (6, 7, 8)    # u, v, w
+
     def ideal(self) -> DvlSpec:
         """No noise, no dropouts."""
         return replace(self, noise_m_s=0.0, dropout_prob=0.0)
 
+    def noise_covariance(self) -> np.ndarray:
+        """noise^2 I (3, 3)."""
+        return self.noise_m_s ** 2 * np.eye(3)
+
+    @property
+    def noisy(self) -> bool:
+        """noise_m_s > 0."""
+        return self.noise_m_s > 0.0
+
+    def sampler(self, seed: np.random.SeedSequence) -> Dvl:
+        """A :class:`Dvl`."""
+        return Dvl(self, seed)
+
+    def h(self, nav: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Body velocity R^T v [m/s] and its Jacobian (3, 17).
+
+        Invariant velocity error (E the attitude-error rotation, R = E R_hat):
+        R^T v = R_hat^T E^T (E v_hat + dv) = R_hat^T v_hat + R_hat^T E^T dv, so the DVL does
+        not see the attitude error at all (H = R^T on dv). Additive: H = [R^T on dv,
+        R^T [v x] on dth].
+        """
+        H = np.zeros((3, N_ERROR))
+        Rt = nav.R.T
+        H[:, V_] = Rt
+        if not nav.invariant_velocity:
+            H[:, TH_] = Rt @ skew(nav.v)
+        return Rt @ nav.v, H
+
 
 @dataclass(frozen=True)
-class CompassSpec:
-    """Magnetic heading (tilt-compensated), as the Euler yaw psi plus errors.
+class CompassSpec(AidingSensor):
+    """Magnetic heading (tilt-compensated), as the Euler yaw psi plus errors (the filter
+    carries the bias, error state ``dbc``).
 
     Attributes
     ----------
@@ -239,13 +301,46 @@ class CompassSpec:
         _check_positive(self, ("rate_hz",))
         _check_nonnegative(self, ("noise_rad", "bias_rad"))
 
+    name: ClassVar[str] = "compass"
+    dim: ClassVar[int] = 1
+    observes: ClassVar[tuple[int, ...]] = (5,)          # psi
+    angle: ClassVar[bool] = True
+
     def ideal(self) -> CompassSpec:
         """No noise, no bias."""
         return replace(self, noise_rad=0.0, bias_rad=0.0)
 
+    def noise_covariance(self) -> np.ndarray:
+        """[[noise^2]]."""
+        return np.array([[self.noise_rad ** 2]])
+
+    @property
+    def noisy(self) -> bool:
+        """noise_rad > 0."""
+        return self.noise_rad > 0.0
+
+    def sampler(self, seed: np.random.SeedSequence) -> Compass:
+        """A :class:`Compass` (draws this run's bias)."""
+        return Compass(self, seed)
+
+    def h(self, nav: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Heading psi + bias [rad] and its Jacobian (1, 17).
+
+        psi = atan2(R21, R11); with R = (I + [dth x]) R_hat,
+        d psi / d dth = [-R11 R31, -R21 R31, R11^2 + R21^2] / (R11^2 + R21^2).
+        """
+        R = nav.R
+        d = R[0, 0] ** 2 + R[1, 0] ** 2
+        H = np.zeros((1, N_ERROR))
+        H[0, 6] = -R[0, 0] * R[2, 0] / d
+        H[0, 7] = -R[1, 0] * R[2, 0] / d
+        H[0, 8] = 1.0
+        H[0, BC_] = 1.0
+        return np.array([wrap_angle(math.atan2(R[1, 0], R[0, 0]) + nav.bc)]), H
+
 
 @dataclass(frozen=True)
-class GpsSpec:
+class GpsSpec(AidingSensor):
     """Horizontal GPS fixes, available only while the antenna is out of the water.
 
     The white noise is the fix-to-fix scatter. The receiver's slowly varying error
@@ -293,10 +388,34 @@ class GpsSpec:
             raise _check(self).fail("flicker_on_s", "flicker needs both flicker_on_s and "
                                     "flicker_off_s > 0 (or both 0)")
 
+    name: ClassVar[str] = "gps"
+    dim: ClassVar[int] = 2
+    observes: ClassVar[tuple[int, ...]] = (0, 1)        # x, y
+    surface_only: ClassVar[bool] = True
+
     def ideal(self) -> GpsSpec:
         """No noise, dropouts, flicker or outliers."""
         return replace(self, noise_m=0.0, dropout_prob=0.0, flicker_on_s=0.0,
                        flicker_off_s=0.0, outlier_prob=0.0)
+
+    def noise_covariance(self) -> np.ndarray:
+        """noise^2 I (2, 2)."""
+        return self.noise_m ** 2 * np.eye(2)
+
+    @property
+    def noisy(self) -> bool:
+        """noise_m > 0."""
+        return self.noise_m > 0.0
+
+    def sampler(self, seed: np.random.SeedSequence) -> Gps:
+        """A :class:`Gps`."""
+        return Gps(self, seed)
+
+    def h(self, nav: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Horizontal position [x, y] [m] and its Jacobian (2, 17)."""
+        H = np.zeros((2, N_ERROR))
+        H[0, 0] = H[1, 1] = 1.0
+        return nav.p[0:2].copy(), H
 
 
 # --------------------------------------------------------------------------- presets
@@ -342,6 +461,11 @@ GPS_CONDITIONS: dict[str, GpsSpec] = {
                        outlier_prob=0.02, outlier_m=50.0),
 }
 
+# The shipped aiding sensors with their default figures, registered in the order of their
+# random streams (children 1-4 of a run's seed, :class:`SensorRig`).
+for _sensor in (DepthSpec(), DvlSpec(), CompassSpec(), GpsSpec()):
+    register(_sensor)
+
 # Sensor suites: the aiding sensors the filter uses (GPS only ever at the surface).
 SUITES: dict[str, tuple[str, ...]] = {
     "imu": ("gps",),
@@ -354,33 +478,69 @@ def _choice(table: dict[str, Any], name: str, field: str) -> Any:
     return table[Fields(error=SensorSpecError).choice(name, table, field)]
 
 
+_FIRST_STREAMS = 4   # aiding sensors seeded before the initial error's stream (SensorRig)
+
+
+def _registered() -> tuple[AidingSensor, ...]:
+    return tuple(AIDING_SENSORS.values())
+
+
 @dataclass(frozen=True)
 class SensorSpecs:
     """Everything about the sensors of one run.
 
     Attributes
     ----------
-    imu, depth, dvl, compass, gps : the specs
+    imu : ImuSpec
     suite : tuple of str
-        Aiding sensors the filter uses, a subset of ``AIDING_SENSORS``.
+        Aiding sensors the filter uses, names of ``aiding``.
     seabed_depth_m : float
         Depth of the flat seabed the DVL tracks [m].
+    aiding : tuple of AidingSensor
+        Every aiding sensor of the run with its figures (default: the registered ones,
+        :data:`estimation.aiding.AIDING_SENSORS`); they all exist and draw their errors
+        whichever the suite. ``specs.<name>`` is the one named so (``specs.dvl``);
+        :meth:`with_sensor` changes one.
     """
 
     imu: ImuSpec
-    depth: DepthSpec = DepthSpec()
-    dvl: DvlSpec = DvlSpec()
-    compass: CompassSpec = CompassSpec()
-    gps: GpsSpec = GpsSpec()
     suite: tuple[str, ...] = SUITES["imu+depth+compass+dvl"]
     seabed_depth_m: float = 15.0
+    aiding: tuple[AidingSensor, ...] = field(default_factory=_registered)
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.suite) - set(AIDING_SENSORS))
+        names = [s.name for s in self.aiding]
+        unknown = sorted(set(self.suite) - set(names))
         if unknown:
-            raise SensorSpecError(f"suite: unknown sensors {unknown}; have "
-                                  f"{list(AIDING_SENSORS)}")
+            raise SensorSpecError(f"suite: unknown sensors {unknown}; have {names}")
         _check_positive(self, ("seabed_depth_m",))
+
+    def sensor(self, name: str) -> AidingSensor:
+        """The aiding sensor of that name.
+
+        Raises
+        ------
+        SensorSpecError
+            No such sensor (with a "did you mean").
+        """
+        table = {s.name: s for s in self.aiding}
+        return table[Fields(error=SensorSpecError).choice(name, table, "sensor")]
+
+    def __getattr__(self, name: str) -> AidingSensor:
+        # Only for names that are not attributes: specs.depth, specs.gps, specs.usbl ...
+        if name.startswith("_") or name == "aiding":
+            raise AttributeError(name)
+        for sensor in self.__dict__.get("aiding", ()):
+            if sensor.name == name:
+                return sensor
+        raise AttributeError(f"{type(self).__name__} has no attribute or sensor {name!r}")
+
+    def with_sensor(self, sensor: AidingSensor) -> SensorSpecs:
+        """The same specs with ``sensor`` in place of the one of its name (or added)."""
+        kept = tuple(sensor if s.name == sensor.name else s for s in self.aiding)
+        if sensor not in kept:
+            kept += (sensor,)
+        return replace(self, aiding=kept)
 
     @classmethod
     def preset(cls, imu: str = "mems", suite: str = "imu+depth+compass+dvl",
@@ -393,13 +553,13 @@ class SensorSpecs:
         SensorSpecError
             Unknown name, naming the field (with a "did you mean").
         """
-        return cls(imu=_choice(IMU_PRESETS, imu, "imu"), gps=_choice(GPS_CONDITIONS, gps, "gps"),
-                   suite=_choice(SUITES, suite, "suite"), **changes)
+        specs = cls(imu=_choice(IMU_PRESETS, imu, "imu"), suite=_choice(SUITES, suite, "suite"),
+                    **changes)
+        return specs.with_sensor(_choice(GPS_CONDITIONS, gps, "gps"))
 
     def ideal(self) -> SensorSpecs:
         """Every sensor error-free (same rates, suite and availability)."""
-        return replace(self, **{f.name: getattr(self, f.name).ideal() for f in fields(self)
-                                if hasattr(getattr(self, f.name), "ideal")})
+        return replace(self, imu=self.imu.ideal(), aiding=tuple(s.ideal() for s in self.aiding))
 
 
 # --------------------------------------------------------------------------- truth
@@ -502,11 +662,13 @@ class DepthSensor:
         offset_rng, self._noise = _rngs(seed, 2)
         self.offset = spec.offset_m * offset_rng.standard_normal()
 
-    def measure(self, z: np.ndarray) -> np.ndarray:
-        """Depth readings [m] (j,) of true depths z (j,)."""
+    def measure(self, states: np.ndarray, t: np.ndarray, seabed_depth_m: float
+                ) -> tuple[np.ndarray, None]:
+        """Depth readings [m] (j, 1) of true states (j, 12); all valid."""
+        z = states[:, 2]
         raw = z + self.offset + self.spec.noise_m * self._noise.standard_normal(len(z))
         q = self.spec.resolution_m
-        return q * np.round(raw / q) if q > 0.0 else raw
+        return (q * np.round(raw / q) if q > 0.0 else raw)[:, None], None
 
 
 class Dvl:
@@ -516,9 +678,12 @@ class Dvl:
         self.spec = spec
         self._noise, self._drop = _rngs(seed, 2)
 
-    def measure(self, nu1: np.ndarray, altitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocities [m/s] (j, 3) and validity (j,) of true body velocities at altitudes."""
+    def measure(self, states: np.ndarray, t: np.ndarray, seabed_depth_m: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities [m/s] (j, 3) and validity (j,) of true states (j, 12): the body
+        velocity, valid at altitudes above the seabed inside the window."""
         s = self.spec
+        nu1, altitude = states[:, 6:9], seabed_depth_m - states[:, 2]
         values = nu1 + s.noise_m_s * self._noise.standard_normal(nu1.shape)
         valid = ((self._drop.random(len(nu1)) >= s.dropout_prob)
                  & (altitude >= s.min_altitude_m) & (altitude <= s.max_altitude_m))
@@ -539,10 +704,12 @@ class Compass:
         bias_rng, self._noise = _rngs(seed, 2)
         self.bias = spec.bias_rad * bias_rng.standard_normal()
 
-    def measure(self, psi: np.ndarray) -> np.ndarray:
-        """Headings [rad] (j,) of true yaw angles (j,)."""
-        return wrap_angle(psi + self.bias
-                          + self.spec.noise_rad * self._noise.standard_normal(len(psi)))
+    def measure(self, states: np.ndarray, t: np.ndarray, seabed_depth_m: float
+                ) -> tuple[np.ndarray, None]:
+        """Headings [rad] (j, 1) of true states (j, 12); all valid."""
+        psi = states[:, 5]
+        return wrap_angle(psi + self.bias + self.spec.noise_rad
+                          * self._noise.standard_normal(len(psi)))[:, None], None
 
 
 class Gps:
@@ -553,10 +720,11 @@ class Gps:
         self._noise, self._drop, self._flicker, self._outlier = _rngs(seed, 4)
         self._on = True
 
-    def measure(self, xy: np.ndarray, z: np.ndarray, t: np.ndarray
+    def measure(self, states: np.ndarray, t: np.ndarray, seabed_depth_m: float
                 ) -> tuple[np.ndarray, np.ndarray]:
-        """Fixes [m] (j, 2) and validity (j,) of true positions at times t (j,) [s]."""
+        """Fixes [m] (j, 2) and validity (j,) of true states (j, 12) at times t (j,) [s]."""
         s = self.spec
+        xy, z = states[:, 0:2], states[:, 2]
         j = len(xy)
         values = xy + s.noise_m * self._noise.standard_normal((j, 2))
         active = t >= s.flicker_start_s
@@ -606,9 +774,15 @@ class SensorBatch:
 class SensorRig:
     """All sensors of one run, sampled on the IMU clock.
 
-    Every sensor exists (and draws its biases) whichever the suite, so that one seed gives
-    the same errors in every suite; only the suite's aiding sensors are sampled. An aiding
-    sensor of rate f samples at the indices k >= 1 with k % round(1 / (f dt)) == 0.
+    Every sensor of ``specs.aiding`` exists (and draws its biases) whichever the suite, so
+    that one seed gives the same errors in every suite; only the suite's aiding sensors are
+    sampled. An aiding sensor of rate f samples at the indices k >= 1 with
+    k % round(1 / (f dt)) == 0.
+
+    Random streams (children of ``SeedSequence(seed)``): 0 the IMU, 1-4 the first four
+    aiding sensors (the shipped depth, DVL, compass and GPS), 5 the filter's initial error,
+    6 on any further sensor in its order, so that adding a sensor changes no other
+    sensor's errors.
 
     Parameters
     ----------
@@ -621,7 +795,10 @@ class SensorRig:
 
     Attributes
     ----------
-    imu, depth, dvl, compass, gps : the sensors
+    imu : Imu
+    sensors : dict
+        Aiding sensor name -> its model (:meth:`AidingSensor.sampler`), e.g.
+        ``sensors["depth"].offset``.
     init_rng : numpy.random.Generator
         Stream for the filter's initial error (:func:`estimation.navigation.initial_nav`).
     """
@@ -630,15 +807,14 @@ class SensorRig:
         if not dt > 0.0:
             raise ValueError(f"dt: must be > 0 s, got {dt}")
         self.specs, self.dt, self.g = specs, dt, g
-        children = np.random.SeedSequence(seed).spawn(6)
+        root = np.random.SeedSequence(seed)
+        children = root.spawn(2 + _FIRST_STREAMS)
+        streams = children[1:-1] + root.spawn(max(0, len(specs.aiding) - _FIRST_STREAMS))
         self.imu = Imu(specs.imu, dt, children[0])
-        self.depth = DepthSensor(specs.depth, children[1])
-        self.dvl = Dvl(specs.dvl, children[2])
-        self.compass = Compass(specs.compass, children[3])
-        self.gps = Gps(specs.gps, children[4])
-        self.init_rng = np.random.default_rng(children[5])
-        self.every = {name: max(1, round(1.0 / (getattr(specs, name).rate_hz * dt)))
-                      for name in AIDING_SENSORS}
+        self.sensors = {s.name: s.sampler(stream)
+                        for s, stream in zip(specs.aiding, streams, strict=False)}
+        self.init_rng = np.random.default_rng(children[-1])
+        self.every = {s.name: max(1, round(1.0 / (s.rate_hz * dt))) for s in specs.aiding}
 
     def sample(self, states: np.ndarray, k0: int) -> SensorBatch:
         """Measurements from true states at sample indices k0 .. k0 + m (m + 1 rows)."""
@@ -649,16 +825,8 @@ class SensorRig:
             every = self.every[name]
             first = (k0 // every + 1) * every
             idx = np.arange(first, k0 + len(states), every)
-            rows = states[idx - k0]
-            if name == "depth":
-                values, valid = self.depth.measure(rows[:, 2])[:, None], None
-            elif name == "compass":
-                values, valid = self.compass.measure(rows[:, 5])[:, None], None
-            elif name == "dvl":
-                values, valid = self.dvl.measure(rows[:, 6:9],
-                                                 self.specs.seabed_depth_m - rows[:, 2])
-            else:
-                values, valid = self.gps.measure(rows[:, 0:2], rows[:, 2], idx * self.dt)
+            values, valid = self.sensors[name].measure(states[idx - k0], idx * self.dt,
+                                                       self.specs.seabed_depth_m)
             if valid is not None:
                 idx, values = idx[valid], values[valid]
             aiding[name] = (idx, values)

@@ -9,11 +9,13 @@
 - Finite-horizon Gramian W(T) = int_0^T e^(A t) B B^T e^(A^T t) dt by Van Loan's
   matrix-exponential method; reaching x_f from 0 in T seconds costs at least
   x_f^T W(T)^-1 x_f [N^2 s] of thrust energy.
-- Observability: the same tests on (A^T, C^T) for sensor suites' output matrices.
+- Observability: the same tests on (A^T, C^T) for a set of sensors' output rows (the IMU's
+  from the model here, the others given by the caller).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
@@ -257,61 +259,76 @@ def gramian(model: LinearModel, horizon_s: float = 5.0) -> GramianReport:
 
 # --------------------------------------------------------------------------- observability
 
-def sensor_output_matrix(params: VehicleParams, model: LinearModel, sensors: tuple[str, ...]
-                         ) -> np.ndarray:
-    """Linearised output matrix C of a sensor set (6-DOF models).
-
-    imu: gyro [p, q, r] and accelerometer specific force f = nu1_dot + omega x nu1 - R^T g
-    (NED gravity), so the accelerometer sees the tilt through gravity; depth: z;
-    compass: psi; dvl: [u, v, w]; gps: [x, y] (at the surface only).
-    """
+def imu_output_matrix(params: VehicleParams, model: LinearModel) -> np.ndarray:
+    """Linearised output rows (6, 12) of the IMU on a 6-DOF model: gyro [p, q, r] and
+    accelerometer specific force f = nu1_dot + omega x nu1 - R^T g (NED gravity), so the
+    accelerometer sees the tilt through gravity."""
     if model.n_states != 12:
         raise ValueError("model: sensor models need the 6-DOF linearisation (12 states)")
     x = ca.SX.sym("x", 12)
     thrust = ca.SX.sym("T", 4)
-    rows = []
-    for sensor in sensors:
-        if sensor == "imu":
-            nu_dot = state_derivative(params, x, thrust, ca.DM.zeros(3), 6)[6:9]
-            phi, theta = x[3], x[4]
-            gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(*down_in_body(phi, theta))
-            specific_force = nu_dot + ca.cross(x[9:12], x[6:9]) - gravity_b
-            rows += [x[9:12], specific_force]
-        elif sensor == "depth":
-            rows.append(x[2])
-        elif sensor == "compass":
-            rows.append(x[5])
-        elif sensor == "dvl":
-            rows.append(x[6:9])
-        elif sensor == "gps":
-            rows.append(x[0:2])
-        else:
-            raise ValueError(f"sensors: unknown sensor {sensor!r} "
-                             "(imu, depth, compass, dvl, gps)")
-    y = ca.vertcat(*rows)
-    C = ca.Function("output_jacobian", [x, thrust], [ca.jacobian(y, x)])
+    nu_dot = state_derivative(params, x, thrust, ca.DM.zeros(3), 6)[6:9]
+    phi, theta = x[3], x[4]
+    gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(*down_in_body(phi, theta))
+    specific_force = nu_dot + ca.cross(x[9:12], x[6:9]) - gravity_b
+    C = ca.Function("imu_output_jacobian", [x, thrust],
+                    [ca.jacobian(ca.vertcat(x[9:12], specific_force), x)])
     return np.asarray(C(model.x0, model.u0))
 
 
 @dataclass(frozen=True)
 class ObservabilityReport:
-    """Observability of one set of sensors."""
+    """Observability of one set of sensors.
+
+    Attributes
+    ----------
+    sensors : tuple of str
+    n_outputs : int
+        Rows of the output matrix C (all the sensors' rows).
+    rank : int
+        Of the observability matrix.
+    n_states : int
+    unobservable_states : tuple of str
+    """
 
     sensors: tuple[str, ...]
+    n_outputs: int
     rank: int
     n_states: int
     unobservable_states: tuple[str, ...]
 
 
-def observability(params: VehicleParams, model: LinearModel, sensors: tuple[str, ...]
+def observability(model: LinearModel, outputs: Mapping[str, np.ndarray]
                   ) -> ObservabilityReport:
-    """Rank of the observability matrix of the sensors (imu, depth, compass, dvl, gps; see
-    :func:`sensor_output_matrix`) and the states outside the observable subspace.
+    """Rank of the observability matrix of a set of sensors and the states outside the
+    observable subspace (the controllability tests on (A^T, C^T)).
 
-    The suites the navigation filter flies are named once, in ``estimation.sensors.SUITES``;
-    the controllability study asks this function about each of them.
+    Parameters
+    ----------
+    model : LinearModel
+    outputs : mapping
+        Sensor name -> its rows (k, n) of the linearised output matrix C on the model's
+        state (:func:`imu_output_matrix` for the IMU; the aiding sensors' rows come from
+        their definitions in ``estimation.aiding``, which the controllability study
+        passes in: this layer knows no sensor).
+
+    Raises
+    ------
+    ValueError
+        A sensor's rows are not (k, n) with k >= 1.
     """
-    C = sensor_output_matrix(params, model, tuple(sensors))
+    n = model.n_states
+    rows = []
+    for name, C_s in outputs.items():
+        C_s = np.atleast_2d(np.asarray(C_s, dtype=float))
+        if C_s.ndim != 2 or C_s.shape[1] != n or C_s.shape[0] < 1:
+            raise ValueError(f"outputs[{name!r}]: expected rows of {n} columns, got shape "
+                             f"{np.shape(C_s)}")
+        rows.append(C_s)
+    if not rows:
+        raise ValueError("outputs: no sensor")
+    C = np.vstack(rows)
     dual = _structure(model.A.T, C.T, model.state_names)
-    return ObservabilityReport(sensors=tuple(sensors), rank=dual.rank, n_states=dual.n_states,
+    return ObservabilityReport(sensors=tuple(outputs), n_outputs=C.shape[0], rank=dual.rank,
+                               n_states=dual.n_states,
                                unobservable_states=tuple(dual.uncontrollable_states()))

@@ -20,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from estimation.aiding import AIDING_SENSORS  # noqa: E402
 from estimation.sensors import SUITES  # noqa: E402
 from models.analysis import (  # noqa: E402
     RANK_RTOL,
@@ -27,10 +28,14 @@ from models.analysis import (  # noqa: E402
     GramianReport,
     controllability,
     gramian,
+    imu_output_matrix,
     observability,
 )
 from models.authority import attainable_wrench, wrench_slice, yaw_authority_sweep  # noqa: E402
-from models.linearise import linearise  # noqa: E402
+from models.linearise import (
+    LinearModel,  # noqa: E402
+    linearise,  # noqa: E402
+)
 from models.params import VehicleParams, load_params  # noqa: E402
 from models.trim import HOVER_DEPTH_M, trim  # noqa: E402
 from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
@@ -64,14 +69,25 @@ SUITE_WITHOUT_GPS = f"{max(SUITES, key=lambda name: len(SUITES[name]))} {UNDERWA
 
 def observability_suites() -> dict[str, tuple[str, ...]]:
     """The navigation filter's suites (``estimation.sensors.SUITES``, the one definition) as
-    sensor sets: each underwater (GPS out of reach) and at the surface (with its GPS), with
-    the IMU; e.g. ``"imu+depth+compass underwater": ("imu", "depth", "compass")``."""
+    sensor sets: each underwater (without its surface-only sensors, the GPS) and at the
+    surface (all of them), with the IMU; e.g. ``"imu+depth+compass underwater": ("imu",
+    "depth", "compass")``."""
     out = {}
     for where in (UNDERWATER, AT_THE_SURFACE):
         for name, aiding in SUITES.items():
-            out[f"{name} {where}"] = ("imu", *(s for s in aiding
-                                              if where == AT_THE_SURFACE or s != "gps"))
+            out[f"{name} {where}"] = ("imu", *(s for s in aiding if where == AT_THE_SURFACE
+                                              or not AIDING_SENSORS[s].surface_only))
     return out
+
+
+def sensor_outputs(params: VehicleParams, lin6: LinearModel, sensors: tuple[str, ...]
+                   ) -> dict[str, np.ndarray]:
+    """Each sensor's rows of the output matrix C on the 6-DOF hover linearisation: the IMU's
+    from the model (:func:`models.analysis.imu_output_matrix`), every registered aiding
+    sensor's from its own definition (:meth:`estimation.aiding.AidingSensor.output_rows`)."""
+    rows = {"imu": imu_output_matrix(params, lin6)}
+    rows |= {name: sensor.output_rows() for name, sensor in AIDING_SENSORS.items()}
+    return {name: rows[name] for name in sensors}
 
 
 def analyse(params: VehicleParams, horizon_s: float = 5.0) -> PresetAnalysis:
@@ -87,7 +103,7 @@ def analyse(params: VehicleParams, horizon_s: float = 5.0) -> PresetAnalysis:
         surge_rho[f"{rho:g}"] = attainable_wrench(p, at_rho).alone["surge"]
     obs = {}
     for suite, sensors in observability_suites().items():
-        rep = observability(params, lin6, sensors)
+        rep = observability(lin6, sensor_outputs(params, lin6, sensors))
         obs[suite] = {"rank": rep.rank, "unobservable_states": list(rep.unobservable_states)}
     return PresetAnalysis(
         params=params, trim_thrust=point.thrust, dof6=controllability(lin6),

@@ -51,6 +51,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from estimation.aiding import AIDING_SENSORS  # noqa: E402
 from estimation.ekf import (  # noqa: E402
     DEFAULT_TUNING,
     N_ERROR,
@@ -61,7 +62,6 @@ from estimation.ekf import (  # noqa: E402
 )
 from estimation.navigation import run_navigation  # noqa: E402
 from estimation.sensors import (  # noqa: E402
-    AIDING_SENSORS,
     GPS_CONDITIONS,
     SUITES,
     SensorRig,
@@ -326,8 +326,7 @@ def summarise(truth: Truth, results: list[dict[str, Any]]) -> dict[str, Any]:
     nis_mean = {}
     for s in sensors:
         values = np.concatenate([r["nis"][s][1] for r in results])
-        dof = {"dvl": 3, "gps": 2}.get(s, 1)
-        nis_mean[s] = float(values.mean() / dof) if values.size else None
+        nis_mean[s] = float(values.mean() / AIDING_SENSORS[s].dim) if values.size else None
     pct = (float(np.median(final) / truth.distance_m * 100.0)
            if truth.distance_m >= 1.0 else None)
     return {
@@ -429,7 +428,7 @@ def plot_nis(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) -> 
     fig, axes = plt.subplots(len(AIDING_SENSORS), 1, figsize=(10, 10), sharex=True)
     edges = np.arange(0.0, truth.states.shape[0] * truth.dt + 10.0, 10.0)
     for ax, sensor in zip(axes, AIDING_SENSORS, strict=True):
-        dof = {"dvl": 3, "gps": 2}.get(sensor, 1)
+        dof = AIDING_SENSORS[sensor].dim
         band_drawn = False
         for ci, config in enumerate(CONFIGS):
             if sensor not in config.specs().suite:
@@ -753,7 +752,7 @@ def write_report(out_dir: Path, runs: int | None = None, quick: bool = False,
                     for ci, config in enumerate(CONFIGS)},
         "assumptions": assumptions(specs, underwater_s),
         "sensors": {"imu": {c.imu: asdict(c.specs().imu) for c in CONFIGS},
-                    **{s: asdict(getattr(specs, s)) for s in ("depth", "dvl", "compass")},
+                    **{s.name: asdict(s) for s in specs.aiding},
                     "gps": {g: asdict(spec) for g, spec in GPS_CONDITIONS.items()}},
     }
     report["conclusions"] = conclusions(report)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from models import dynamics, load_params
-from models.analysis import controllability, gramian, observability
+from models.analysis import controllability, gramian, imu_output_matrix, observability
 from models.authority import attainable_wrench, steady_speed, yaw_authority_sweep
 from models.linearise import linearise
 from models.trim import TrimError, trim
@@ -175,16 +175,32 @@ def test_attainable_wrench_and_speeds_at_default_density(thesis):
     assert w.vertices.shape == (16, 4)
 
 
+def _unit_rows(*states):
+    """Output rows of sensors that measure 6-DOF states directly (by name)."""
+    names = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+    return np.eye(12)[[names.index(s) for s in states]]
+
+
 def test_observability_without_gps_loses_horizontal_position(thesis):
     lin = _lin(thesis, 6)
-    base = observability(thesis, lin, ("imu", "depth", "compass"))
-    dvl = observability(thesis, lin, ("imu", "depth", "compass", "dvl"))
-    gps = observability(thesis, lin, ("imu", "depth", "compass", "dvl", "gps"))
+    imu = imu_output_matrix(thesis, lin)
+    depth, compass, dvl, gps = (_unit_rows("z"), _unit_rows("psi"), _unit_rows("u", "v", "w"),
+                                _unit_rows("x", "y"))
+    base = observability(lin, {"imu": imu, "depth": depth, "compass": compass})
+    with_dvl = observability(lin, {"imu": imu, "depth": depth, "compass": compass, "dvl": dvl})
+    with_gps = observability(lin, {"imu": imu, "depth": depth, "compass": compass, "dvl": dvl,
+                                   "gps": gps})
     assert {"x", "y"} <= set(base.unobservable_states)
-    assert set(dvl.unobservable_states) == {"x", "y"}
-    assert gps.rank == 12 and not gps.unobservable_states
+    assert set(with_dvl.unobservable_states) == {"x", "y"}
+    assert with_gps.rank == 12 and not with_gps.unobservable_states
+    assert (base.n_outputs, with_gps.n_outputs) == (8, 13)
+    # the IMU alone: gyro and accelerometer see the rates and the tilt (through gravity),
+    # never the position or the heading
+    alone = observability(lin, {"imu": imu})
+    assert {"x", "y", "z", "psi"} <= set(alone.unobservable_states)
+    assert not {"phi", "theta", "p", "q", "r"} & set(alone.unobservable_states)
     with pytest.raises(ValueError, match="sonar"):
-        observability(thesis, lin, ("imu", "sonar"))
+        observability(lin, {"imu": imu, "sonar": np.ones(11)})
 
 
 def test_observability_suites_are_the_navigation_filters_suites():

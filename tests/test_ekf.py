@@ -7,19 +7,20 @@ the closed-loop harness; Monte Carlo sizes are kept small (whole file well under
 import copy
 import json
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from estimation.aiding import AIDING_SENSORS, AidingSensor, register
 from estimation.ekf import (
     BA_,
     BC_,
     BD_,
     BG_,
     DEFAULT_TUNING,
-    MEASUREMENTS,
     N_ERROR,
     P_,
     TH_,
@@ -31,7 +32,10 @@ from estimation.ekf import (
 from estimation.geometry import rot_exp, tilt_heading_exp, tilt_heading_log
 from estimation.navigation import Navigator, run_navigation
 from estimation.sensors import SensorRig, SensorSpecs, true_increments
+from models.analysis import observability
+from models.linearise import linearise
 from models.rotations import body_to_ned as euler_to_rot
+from models.rotations import wrap_angle
 from studies.ekf import (
     LOG_EVERY,
     SCENARIOS,
@@ -87,18 +91,27 @@ def random_navs(n, invariant=True):
                        rng.normal(0, 1e-3, 3), 0.01, 0.05, invariant)
 
 
-@pytest.mark.parametrize("invariant", [True, False])
-@pytest.mark.parametrize("name", sorted(MEASUREMENTS))
-def test_measurement_jacobians_match_finite_differences(name, invariant):
-    h = MEASUREMENTS[name]
+def assert_jacobian_matches_finite_differences(sensor, invariant):
+    """H of sensor.h against central differences of its h over the error state (17 steps
+    of 1e-6 through NavState.inject, the filter's own error definition; angle differences
+    wrapped), on random states, to 1e-7 (the differences' truncation error is ~1e-12 of
+    these O(1)-curvature maps, rounding ~1e-10)."""
     for nav in random_navs(5, invariant):
-        _, H = h(nav)
+        h0, H = sensor.h(nav)
+        assert h0.shape == (sensor.dim,) and H.shape == (sensor.dim, N_ERROR)
         numeric = np.zeros_like(H)
         for i in range(N_ERROR):
             d = np.zeros(N_ERROR)
             d[i] = 1e-6
-            numeric[:, i] = (h(nav.inject(d))[0] - h(nav.inject(-d))[0]) / 2e-6
-        assert np.allclose(numeric, H, atol=1e-7), name
+            diff = sensor.h(nav.inject(d))[0] - sensor.h(nav.inject(-d))[0]
+            numeric[:, i] = (wrap_angle(diff) if sensor.angle else diff) / 2e-6
+        assert np.allclose(numeric, H, atol=1e-7), sensor.name
+
+
+@pytest.mark.parametrize("invariant", [True, False])
+@pytest.mark.parametrize("name", list(AIDING_SENSORS))
+def test_every_registered_sensors_jacobian_matches_finite_differences(name, invariant):
+    assert_jacobian_matches_finite_differences(AIDING_SENSORS[name], invariant)
 
 
 @pytest.mark.parametrize("invariant", [True, False])
@@ -367,7 +380,7 @@ def test_the_gate_accepts_below_and_rejects_above_the_chi_square_quantile(
 def test_gps_outliers_in_a_run_are_all_rejected(station_short):
     tr = station_short
     specs = replace(SensorSpecs.preset("mems", "imu+depth+compass+dvl", "flicker"))
-    specs = replace(specs, gps=replace(specs.gps, outlier_prob=0.1))
+    specs = specs.with_sensor(replace(specs.gps, outlier_prob=0.1))
     run = run_navigation(tr.states, tr.dt, specs, 5, tr.g)
     idx, fixes = SensorRig(specs, tr.dt, 5, tr.g).sample(tr.states, 0).aiding["gps"]
     jumped = np.hypot(*(fixes - tr.states[idx, 0:2]).T) > 25.0
@@ -445,6 +458,105 @@ def test_divergence_is_detected_reported_and_survived(converged_at_surface):
     sigma0 = np.sqrt(np.diag(initial_covariance(SensorSpecs.preset("mems",
                                                                    "imu+depth+compass+dvl"))))
     assert np.all(np.sqrt(np.diag(ekf.P))[2:] <= 10.0 * sigma0[2:])
+
+
+# --------------------------------------------------------------------------- a new sensor
+
+@dataclass(frozen=True)
+class UsblSpec(AidingSensor):
+    """A sensor defined here and nowhere else: a USBL position fix, NED position plus white
+    noise (figures ASSUMED for the test: 0.5 m per axis at 1 Hz)."""
+
+    rate_hz: float = 1.0
+    noise_m: float = 0.5
+    name: ClassVar[str] = "usbl"
+    dim: ClassVar[int] = 3
+    observes: ClassVar[tuple[int, ...]] = (0, 1, 2)
+
+    def noise_covariance(self):
+        return self.noise_m ** 2 * np.eye(3)
+
+    @property
+    def noisy(self):
+        return self.noise_m > 0.0
+
+    def sampler(self, seed):
+        return _UsblModel(self, seed)
+
+    def h(self, nav):
+        H = np.zeros((3, N_ERROR))
+        H[:, P_] = np.eye(3)
+        return nav.p.copy(), H
+
+    def ideal(self):
+        return replace(self, noise_m=0.0)
+
+
+class _UsblModel:
+    def __init__(self, spec, seed):
+        self.spec, self._rng = spec, np.random.default_rng(seed)
+
+    def measure(self, states, t, seabed_depth_m):
+        return states[:, 0:3] + self.spec.noise_m * self._rng.standard_normal((len(t), 3)), None
+
+
+@pytest.fixture
+def usbl():
+    """The USBL registered for one test (and taken out again)."""
+    sensor = register(UsblSpec())
+    yield sensor
+    del AIDING_SENSORS[sensor.name]
+
+
+def test_registering_a_new_sensor_is_enough_to_sample_fuse_and_analyse_it(usbl):
+    """Registered, and named in a suite, the USBL is sampled by the rig (its readings scatter
+    about the truth by its noise; the other sensors' readings do not change), fused by the
+    filter (the horizontal position, which nothing else observes underwater, is held
+    to its noise; its NIS is logged and is chi-square distributed), its Jacobian matches
+    finite differences of its h, and the observability analysis counts its three rows and
+    finds the position observable underwater."""
+    from models.params import load_params
+    from models.trim import HOVER_DEPTH_M, trim
+    from studies.controllability import sensor_outputs
+
+    n, dt = 12000, 0.01
+    x = np.zeros((n + 1, 12))
+    x[:, 2] = 5.0
+    base = SensorSpecs.preset("mems", "imu+depth+compass+dvl")
+    assert [s.name for s in base.aiding][-1] == "usbl" and base.usbl == usbl
+    specs = replace(base, suite=(*base.suite, "usbl"))
+    batch = SensorRig(specs, dt, 4, 9.81).sample(x, 0)
+    idx, fixes = batch.aiding["usbl"]
+    assert len(idx) == n // 100                                   # 1 Hz on the 100 Hz clock
+    assert np.std(fixes - x[idx, 0:3]) == pytest.approx(usbl.noise_m, rel=0.1)
+    without = replace(base, aiding=base.aiding[:-1])
+    old = SensorRig(without, dt, 4, 9.81).sample(x, 0)
+    for name in without.suite:
+        np.testing.assert_array_equal(batch.aiding[name][1], old.aiding[name][1])
+    np.testing.assert_array_equal(batch.dtheta, old.dtheta)
+
+    fused = run_navigation(x, dt, specs, 4, 9.81)
+    alone = run_navigation(x, dt, without, 4, 9.81)
+    sigma_xy = np.hypot(fused.sigma[-1, 0], fused.sigma[-1, 1])
+    assert sigma_xy < usbl.noise_m < np.hypot(alone.sigma[-1, 0], alone.sigma[-1, 1])
+    assert np.all(np.abs(fused.error[-1, P_]) <= 3.0 * fused.sigma[-1, P_])
+    log = fused.sensors["usbl"]
+    assert log["accepted"] + log["rejected"] == len(log["nis"]) == n // 100
+    m = len(log["nis"])
+    lo, hi = chi2.ppf([0.005, 0.995], 3 * m) / m
+    assert lo <= np.mean(log["nis"]) <= hi
+
+    for invariant in (True, False):
+        assert_jacobian_matches_finite_differences(usbl, invariant)
+
+    params = load_params("physical")
+    point = trim(params, HOVER_DEPTH_M).require()
+    lin6 = linearise(params, point.x, point.thrust, 6)
+    suite = ("imu", "depth", "compass", "dvl")
+    before = observability(lin6, sensor_outputs(params, lin6, suite))
+    after = observability(lin6, sensor_outputs(params, lin6, (*suite, "usbl")))
+    assert after.n_outputs == before.n_outputs + 3
+    assert set(before.unobservable_states) == {"x", "y"} and after.rank == 12
 
 
 # --------------------------------------------------------------------------- harness
@@ -683,7 +795,7 @@ def test_assumptions_state_the_sensor_specs_of_the_run():
     text = " ".join(assumptions(specs, 600.0))
     assert "white noise 2 deg plus a constant bias 3 deg" in text
     assert "at most 0.60 m over the 10 min" in text and "seabed at 15 m" in text
-    other = replace(specs, compass=replace(specs.compass, noise_rad=np.radians(4.0)),
+    other = replace(specs.with_sensor(replace(specs.compass, noise_rad=np.radians(4.0))),
                     seabed_depth_m=30.0)
     text = " ".join(assumptions(other, 300.0))
     assert "white noise 4 deg" in text and "seabed at 30 m" in text

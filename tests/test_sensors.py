@@ -1,11 +1,14 @@
 """Sensor models: statistics against their specs, seeding, availability, validation."""
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import pytest
 
+from estimation.aiding import AIDING_SENSORS, register
+from estimation.sensor_faults import SensorFaultError, sensor_faults
 from estimation.sensors import (
     DEG,
     GPS_CONDITIONS,
@@ -18,6 +21,7 @@ from estimation.sensors import (
     SensorSpecs,
     true_increments,
 )
+from models.validation import InputError
 
 DT, G = 0.01, 9.81
 
@@ -91,18 +95,18 @@ def test_stepwise_sampling_equals_batch_sampling():
 
 def test_depth_is_quantised_with_a_constant_offset():
     spec = DepthSpec(noise_m=0.0)
-    rig = SensorRig(SensorSpecs(imu=IMU_PRESETS["mems"], depth=spec, suite=("depth",)),
+    rig = SensorRig(SensorSpecs(imu=IMU_PRESETS["mems"], suite=("depth",)).with_sensor(spec),
                     DT, 0, G)
     idx, z = rig.sample(static_states(1000, z=3.0), 0).aiding["depth"]
     assert len(idx) == 1000 // 20                      # 5 Hz on the 100 Hz clock
     assert np.allclose(z / 0.002, np.round(z / 0.002))
     assert np.ptp(z) == 0.0                            # no noise: the offset is constant
-    assert abs(z[0] - 3.0 - rig.depth.offset) <= 0.001
+    assert abs(z[0] - 3.0 - rig.sensors["depth"].offset) <= 0.001
 
 
 def test_dvl_dropouts_and_altitude_window():
-    specs = SensorSpecs(imu=IMU_PRESETS["mems"], dvl=DvlSpec(dropout_prob=0.2),
-                        suite=("dvl",), seabed_depth_m=15.0)
+    specs = SensorSpecs(imu=IMU_PRESETS["mems"], suite=("dvl",),
+                        seabed_depth_m=15.0).with_sensor(DvlSpec(dropout_prob=0.2))
     idx, _ = SensorRig(specs, DT, 0, G).sample(static_states(50000), 0).aiding["dvl"]
     assert len(idx) / (50000 / 20) == pytest.approx(0.8, abs=0.03)
     shallow_bed = replace(specs, seabed_depth_m=5.02)  # 2 cm altitude < 5 cm minimum
@@ -120,7 +124,7 @@ def test_gps_only_at_the_surface():
 
 def test_gps_flicker_on_fraction_and_outliers():
     spec = replace(GPS_CONDITIONS["flicker"], dropout_prob=0.0, noise_m=0.0, outlier_prob=0.05)
-    specs = SensorSpecs(imu=IMU_PRESETS["mems"], gps=spec, suite=("gps",))
+    specs = SensorSpecs(imu=IMU_PRESETS["mems"], suite=("gps",)).with_sensor(spec)
     n = 200000
     x = static_states(n, z=0.1)
     idx, xy = SensorRig(specs, DT, 0, G).sample(x, 0).aiding["gps"]
@@ -146,3 +150,45 @@ def test_gps_flicker_on_fraction_and_outliers():
 def test_bad_specs_raise_value_error_naming_the_field(spec, field):
     with pytest.raises(ValueError, match=field):
         spec()
+
+
+@dataclass(frozen=True)
+class SecondDepthSpec(DepthSpec):
+    """A second pressure sensor, defined only here: the depth sensor's model under
+    another name, at 10 Hz."""
+
+    rate_hz: float = 10.0
+    name: ClassVar[str] = "depth2"
+
+
+def test_a_registered_sensor_gets_its_own_stream_and_names_in_scenarios():
+    """Registered, a second depth sensor is sampled at its own rate with an offset of its
+    own (its own random stream, after the shipped ones: theirs do not change), a scenario's
+    sensor fault may name it, and a taken name is refused."""
+    x = static_states(1000, z=3.0)
+    before = SensorRig(SensorSpecs.preset("mems"), DT, 2, G)
+    register(SecondDepthSpec())
+    try:
+        specs = replace(SensorSpecs.preset("mems"), suite=("depth", "depth2"))
+        rig = SensorRig(specs, DT, 2, G)
+        aiding = rig.sample(x, 0).aiding
+        assert len(aiding["depth2"][0]) == 1000 // 10 and len(aiding["depth"][0]) == 1000 // 20
+        assert rig.sensors["depth2"].offset != rig.sensors["depth"].offset
+        assert rig.sensors["depth"].offset == before.sensors["depth"].offset
+        assert rig.init_rng.standard_normal() == before.init_rng.standard_normal()
+        assert np.ptp(aiding["depth2"][1] - 3.0 - rig.sensors["depth2"].offset) < 0.05
+        (fault,) = sensor_faults([{"sensor": "depth2", "kind": "dropout", "at": 1.0}], 10.0)
+        assert fault.sensor == "depth2"
+        with pytest.raises(InputError, match="'depth2' is taken"):
+            register(SecondDepthSpec())
+    finally:
+        del AIDING_SENSORS["depth2"]
+    with pytest.raises(SensorFaultError, match="depth2"):
+        sensor_faults([{"sensor": "depth2", "kind": "dropout", "at": 1.0}], 10.0)
+    with pytest.raises(InputError, match="'imu' is taken"):
+        register(ImuNamedSpec())
+    assert "imu" not in AIDING_SENSORS
+
+
+class ImuNamedSpec(SecondDepthSpec):
+    name: ClassVar[str] = "imu"
