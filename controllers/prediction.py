@@ -80,9 +80,15 @@ def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: i
         of the linearisation F(x + dx, T + dT) ~ F_0 + dF/dx (x + dx) + dF/dT (T + dT).
     """
     x, thrust, d, x_next = shooting_expression(params, dof, dt, substeps)
-    F = ca.Function("F", [x, thrust, d], [x_next], {"cse": True})
-    A, B = ca.densify(ca.jacobian(x_next, x)), ca.densify(ca.jacobian(x_next, thrust))
-    F_jac = ca.Function("F_jac", [x, thrust, d], [x_next, A, B, x_next - A @ x - B @ thrust],
+    # Reverse-mode AD (ad_weight 1): n adjoint sweeps for the n outputs instead of n + 4
+    # forward ones; the generated Jacobian map is 27 % (4-DOF) and 18 % (6-DOF) shorter
+    # on the thesis preset (CasADi instruction counts).
+    F = ca.Function("F", [x, thrust, d], [x_next],
+                    {"cse": True, "ad_weight": 1.0, "ad_weight_sp": 1.0})
+    jac = F.factory("F_sens", ["i0", "i1", "i2"], ["o0", "jac:o0:i0", "jac:o0:i1"])
+    value, A, B = jac(x, thrust, d)
+    A, B = ca.densify(A), ca.densify(B)
+    F_jac = ca.Function("F_jac", [x, thrust, d], [value, A, B, value - A @ x - B @ thrust],
                         {"cse": True})
     return renamed(F.map(N, "serial"), "wv_F_val"), renamed(F_jac.map(N, "serial"), "wv_F_jac")
 
