@@ -216,7 +216,9 @@ controller ran every {s['dt_s']} s, on the estimate when an estimator was in the
 
 Build on (or cross-compile for) the board, link `libwievle_ctrl.a` into the program that
 reads the navigation estimate and writes the thrusts, and call the step at the rate above
-from one thread (one controller per process: OSQP's generated workspace is static).
+from one thread (one controller per process: OSQP's generated workspace is static). The
+step allocates no memory: OSQP's workspace is static, DAQP's is allocated once by
+`wievle_ctrl_new`.
 Measure the step on the board first (`wievle bench mpc` numbers
 are for the development machine; docs/compute.md gives the slowdown to expect) and set
 `time_budget_ms` in the MPC settings below the period if a late solve must fall back.

@@ -620,6 +620,9 @@ static int dense_setup(wievle_ctrl *c, const double x0[12]) {
   c->qp.break_points = NULL; c->qp.nh = 0; c->qp.problem_type = 0;
   daqp_default_settings(&c->daqp_settings);
   c->daqp_settings.iter_limit = WV_QP_ITER_LIMIT;
+  /* a dead thruster's box [0, 0] is an equality: keep it in the working set instead of
+     eliminating it (the elimination allocates; the step must not) */
+  c->daqp_settings.eq_reduction = DAQP_EQ_REDUCTION_OFF;
   c->daqp.settings = &c->daqp_settings;
   if (setup_daqp(&c->qp, &c->daqp, NULL) < 0) return 0;
   memcpy(c->A_last, c->A, sizeof c->A);
