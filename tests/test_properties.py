@@ -254,7 +254,9 @@ def test_campaign_dvl_aided_nees_is_in_band_with_outliers():
     errors drawn for the unobservable directions at rest (horizontal position, tilt
     against accelerometer bias, heading against compass bias, depth against its offset)
     are in the tail, outliers or not: seed 46 draws tilt -2.6 and accelerometer bias +2.3
-    sigmas and is 86 % in band without outliers, 89 % with them; every other seed passes."""
+    sigmas and is 89.3 % in band without outliers, 89.0 % with them; every other seed
+    passes (before the divergence rule was fixed: 20 of the 98 that ran, and seeds 18 and
+    86 ended in an exception once repeated recoveries had overflowed P)."""
     results = [nees_case(seed, 300.0) for seed in range(100)]
     below = [r for r in results if r["in_band"] < 0.9]
     assert all(r["in_band_without_outliers"] < 0.9 for r in below), below
