@@ -47,6 +47,7 @@ import osqp
 import scipy.sparse as sp
 
 from models.codegen import cache_dir
+from models.compile_cache import mark_used
 
 #: -O2 for the step and OSQP; the CasADi maps at -O1 (:data:`models.codegen.CFLAGS`: as
 #: fast, and GCC's time on a 100 000-line straight-line function grows steeply with -O2).
@@ -215,6 +216,7 @@ def _model_files(problem: NativeProblem) -> dict[str, str]:
     names = ("wv_model.c", "wv_model.h")
     folder = cache_dir() / "model-src" / problem.model.key
     if all((folder / name).is_file() for name in names):
+        mark_used(folder / names[0])
         return {name: (folder / name).read_text() for name in names}
     generator = ca.CodeGenerator("wv_model.c", {"with_header": True})
     for function in problem.model.build():
@@ -339,6 +341,7 @@ def build_library(problem: NativeProblem) -> Path:
     """
     library = library_path(problem)
     if library.is_file():
+        mark_used(library)
         return library
     library.parent.mkdir(parents=True, exist_ok=True)
     cc = compiler()
@@ -351,7 +354,9 @@ def build_library(problem: NativeProblem) -> Path:
         def compile_one(job: tuple[Path, list[Path], tuple[str, ...]]) -> Path:
             source, headers, flags = job
             obj = object_path(source, headers, flags)
-            if not obj.is_file():
+            if obj.is_file():
+                mark_used(obj)
+            else:
                 obj.parent.mkdir(parents=True, exist_ok=True)
                 partial = folder / obj.name
                 _run([cc, *flags, *includes, "-c", str(source), "-o", str(partial)])

@@ -31,6 +31,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from models.compile_cache import mark_used
+
 #: Optimisation flags. -O2 ran the 4-DOF shooting map no faster than -O1 (0.11 ms both)
 #: and compiled slower; -march=native would allow fused multiply-adds (other rounding)
 #: and tie a shared cache to one CPU; -ffast-math would reorder the arithmetic.
@@ -71,7 +73,9 @@ def compiled(function: ca.Function) -> ca.Function:
         return function
     key = hashlib.sha256("\0".join([code, ca.__version__, compiler, *CFLAGS]).encode())
     library = cache_dir() / f"{name}_{key.hexdigest()[:20]}.so"
-    if not library.is_file():
+    if library.is_file():
+        mark_used(library)
+    else:
         try:
             _build(compiler, code, library)
         except (OSError, subprocess.CalledProcessError) as exc:

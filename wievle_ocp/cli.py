@@ -294,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     from tuning.command import add_parser as add_tune_parser
 
     add_tune_parser(sub)
+    from wievle_ocp.cache_command import add_parser as add_cache_parser
+
+    add_cache_parser(sub)
 
     p = sub.add_parser("all", help="run every study on its defaults (the main job)")
     p.add_argument("--out", default="results", help="output folder (default: results)")
