@@ -34,7 +34,7 @@ class MPCConfig:
     q_attitude : tuple of 4 floats
         Weights on phi, theta [1/rad^2] and p, q [s^2/rad^2] (6-DOF model only).
     r_effort : float
-        Weight on (T - T_hover)^2 per thruster [1/N^2].
+        Weight on (T - T_hover)^2 per thruster [1/N^2]; > 0.
     r_rate : float
         Weight on the thrust change between steps (and from the last command) [1/N^2].
     rate_limit_n : float
@@ -42,7 +42,9 @@ class MPCConfig:
     terminal_scale : float
         Terminal weight = scale x the discrete Riccati solution of the hover linearisation.
     slack_l1, slack_l2 : float
-        Exact (L1) [1/m] and quadratic [1/m^2] penalties on constraint slack.
+        Exact (L1) [1/m] and quadratic [1/m^2] penalties on constraint slack; slack_l2 > 0
+        (with r_effort > 0 every MPC QP is strictly convex, as mpc-linear's active-set
+        solver needs).
     depth_min_m : float
         Minimum depth kept when the scenario's is shallower [m].
     wall_margin_m : float
@@ -159,6 +161,10 @@ def load_mpc_config(preset_or_path: str | Path) -> MPCConfig:
             raise check.fail(name, f"must be >= 1, got {values[name]}")
     if values["dt_s"] <= 0.0:
         raise check.fail("dt_s", f"must be > 0 s, got {values['dt_s']}")
+    for name in ("r_effort", "slack_l2"):
+        if values[name] <= 0.0:
+            raise check.fail(name, f"must be > 0 (it makes the MPC's QP strictly convex), "
+                             f"got {values[name]}")
     if values["dof"] not in (4, 6):
         raise check.fail("dof", f"must be 4 or 6, got {values['dof']}")
     return MPCConfig(**values)

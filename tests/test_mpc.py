@@ -201,6 +201,19 @@ def test_mpc_settings_reject_unknown_keys(tmp_path, monkeypatch):
         load_mpc_config("thesis")
 
 
+@pytest.mark.parametrize("field", ["r_effort", "slack_l2"])
+def test_mpc_settings_reject_a_weight_that_leaves_the_qp_not_strictly_convex(
+        field, tmp_path, monkeypatch):
+    """mpc-linear's condensed QP needs a positive definite Hessian (DAQP): a zero effort or
+    slack weight is refused when the file is read, naming it, not deep in the build."""
+    lines = [f"{field} = 0.0" if line.startswith(f"{field} ") else line
+             for line in (MPC_DIR / "thesis.toml").read_text().splitlines()]
+    (tmp_path / "thesis.toml").write_text("\n".join(lines) + "\n")
+    monkeypatch.setattr("controllers.mpc_config.MPC_DIR", tmp_path)
+    with pytest.raises(ValueError, match=f"thesis.toml.*{field}: must be > 0"):
+        load_mpc_config("thesis")
+
+
 def test_the_6dof_nmpc_builds_and_commands_bounded_thrust():
     params = load_params("physical")
     ctrl = NonlinearMPC(params, replace(load_mpc_config("physical"), dof=6), real_time=True)
