@@ -51,10 +51,12 @@ same NLP (~110 ms warm). Each iteration of the loop (C, ``solve`` in
    thrusters (the drag's slope 2 k |v| changes a lot between iterates).
 
 ``nmpc`` iterates until the step is below ``tol_thrust_n`` / ``tol_state``, ``max_iter``
-or half the time budget; ``nmpc-rt`` does one iteration per control step from the shifted
-previous solution: the real-time iteration of Diehl, Bock & Schloeder (2005), which
-contracts along the closed loop because consecutive problems differ by one step. On a
-failed or late solve the controller applies the shifted previous plan, then the hover trim
+or half the time budget, from the warm start projected onto the thrust box (a health change
+moves the box; a line-search step from outside it would leave plans outside it);
+``nmpc-rt`` does one iteration per control step from the shifted previous solution: the
+real-time iteration of Diehl, Bock & Schloeder (2005), which contracts along the closed loop
+because consecutive problems differ by one step. On a failed or late solve the controller
+applies the shifted previous plan, then the hover trim
 (:class:`~controllers.horizon.HorizonController`).
 """
 

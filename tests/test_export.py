@@ -175,7 +175,9 @@ def test_bad_input_is_refused_and_leaves_the_controller_usable(tmp_path):
 
 def test_a_fresh_process_reuses_the_compiled_library(tmp_path):
     """The second construction, in another process, loads the cached library: the cache's
-    files (and their modification times) are exactly those the first one left."""
+    files are exactly those the first one left, the same files (inode and size: a rebuild
+    replaces a file by a new one), only their modification times moved (each use is
+    recorded for ``wievle cache``)."""
     code = ("from dataclasses import replace\n"
             "from controllers.linear_mpc import LinearMPC\n"
             "from controllers.mpc_config import load_mpc_config\n"
@@ -189,7 +191,7 @@ def test_a_fresh_process_reuses_the_compiled_library(tmp_path):
     def construct() -> tuple[str, dict[str, int]]:
         done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                               text=True, check=True)
-        files = {str(p.relative_to(tmp_path)): p.stat().st_mtime_ns
+        files = {str(p.relative_to(tmp_path)): (p.stat().st_ino, p.stat().st_size)
                  for p in (tmp_path / "cache").rglob("*") if p.is_file()}
         return done.stdout.strip(), files
 

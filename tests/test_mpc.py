@@ -416,6 +416,27 @@ def test_a_reset_from_a_non_finite_state_is_refused_and_leaves_a_usable_controll
         assert ctrl.last_status == "rt"
 
 
+def test_a_full_sqp_told_of_a_dead_thruster_at_rest_plans():
+    """The full SQP (``nmpc``) told of a dead thruster at rest, its warm start the nominal
+    hover thrust (outside the new box): started from it unprojected, the line search's
+    iterates left the box and the second QP ran into OSQP's iteration limit, so the step
+    fell back to the hover trim. Projected onto the box first, it plans: a solved step
+    ("ok" or "maxiter"), every planned thrust within the health bounds, pushing towards the
+    target (T1, T3 above the hover trim) with the dead thruster at 0."""
+    params = load_params("thesis")
+    ctrl = NonlinearMPC(params)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    ctrl.reset(x0)
+    health = np.array([1.0, 0.5, 1.0, 0.0])
+    ctrl.set_health(health)
+    thrust = ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    assert ctrl.last_status in ("ok", "maxiter")
+    t, tol = params.thrusters, ctrl.config.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
+    plan = ctrl.plan
+    assert np.all(plan <= t.t_fwd_n * health + tol) and np.all(plan >= t.t_rev_n * health - tol)
+    assert thrust[0] > ctrl.hover_command[0] + 0.3 and thrust[3] == 0.0
+
+
 def test_a_dead_thruster_known_at_rest_still_gives_a_plan():
     """With a thruster dead and another at half, the hover wrench is out of reach; the
     model linearised at rest has no drag slope, so the QP with the hard velocity bounds is

@@ -403,6 +403,9 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
       z_lo[U0 + j] = fmin(fmax(lo_t[j], c->t_prev[j] - WV_RATE_LIMIT_N), hi_t[j]);
       z_hi[U0 + j] = fmax(fmin(hi_t[j], c->t_prev[j] + WV_RATE_LIMIT_N), lo_t[j]);
     }
+  /* the iterates start inside the thrust box (a health change moves it): a line-search
+     step from the start then stays inside it too, so any accepted iterate is a plan */
+  for (int i = U0; i < S0; ++i) z[i] = clip(z[i], z_lo[i], z_hi[i]);
   memcpy(q_extra, wv_q_extra, sizeof q_extra);
   /* with the effort residual centred on T_ref, this centres the rate term on T_prev */
   for (int j = 0; j < NU; ++j) q_extra[U0 + j] -= 2.0 * WV_RATE_WEIGHT * (c->t_prev[j] - c->effort_ref[j]);
@@ -461,14 +464,14 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
       if (ok)
         for (int i = 0; i < U0; ++i) z_new[i] = clip(z_new[i], -wv_x_hi[i], wv_x_hi[i]);
     }
-    memcpy(y, y_new, sizeof y);
-    have_y = 1;
     if (!ok) {
       c->has_cand = 0;
       *iterations = iters;
       *status = WIEVLE_STATUS_OK;
       return 0;
     }
+    memcpy(y, y_new, sizeof y);
+    have_y = 1;
     if (WV_REAL_TIME) {   /* the full step, once */
       memcpy(z, z_new, sizeof z);
       break;
