@@ -142,17 +142,23 @@ def test_near_hover_nmpc_and_linear_mpc_plan_the_same_thrust():
     assert 50.0 < diff[0.01][0] / diff[0.001][0] < 200.0
 
 
+def _step_at_rest_towards_3m(ctrl, health: np.ndarray) -> np.ndarray:
+    """Reset the controller at hover at rest, tell it the thruster health and take one step
+    towards a target 3 m ahead; the thrust [N]."""
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    ctrl.reset(x0)
+    ctrl.set_health(health)
+    return ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+
+
 @pytest.mark.parametrize("cls", [NonlinearMPC, LinearMPC])
 def test_thrust_bounds_follow_thruster_health(cls):
     params = load_params("thesis")
     ctrl = cls(params)
-    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
-    ctrl.reset(x0)
     # a weak thruster that can still hold its share of the hover trim (41 of 45 N); the
     # move asks it for more (46.6 N healthy), so its bound is active
     health = np.array([1.0, 0.85, 1.0, 1.0])
-    ctrl.set_health(health)
-    ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    _step_at_rest_towards_3m(ctrl, health)
     # the plan itself (before the command's final clip), to OSQP's stopping tolerance
     plan, t = ctrl.plan, params.thrusters
     tol = ctrl.config.osqp_eps * (1.0 + t.t_fwd_n)
@@ -425,11 +431,8 @@ def test_a_full_sqp_told_of_a_dead_thruster_at_rest_plans():
     target (T1, T3 above the hover trim) with the dead thruster at 0."""
     params = load_params("thesis")
     ctrl = NonlinearMPC(params)
-    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
-    ctrl.reset(x0)
     health = np.array([1.0, 0.5, 1.0, 0.0])
-    ctrl.set_health(health)
-    thrust = ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    thrust = _step_at_rest_towards_3m(ctrl, health)
     assert ctrl.last_status in ("ok", "maxiter")
     t, tol = params.thrusters, ctrl.config.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
     plan = ctrl.plan
@@ -445,11 +448,8 @@ def test_a_dead_thruster_known_at_rest_still_gives_a_plan():
     tolerance, that uses the weak thruster to its bound."""
     params = load_params("thesis")
     ctrl = NonlinearMPC(params, real_time=True)
-    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
-    ctrl.reset(x0)
     health = np.array([1.0, 0.5, 1.0, 0.0])
-    ctrl.set_health(health)
-    ctrl.step(0.0, x0, np.array([3.0, 0.0, 5.0, 0.0]))
+    _step_at_rest_towards_3m(ctrl, health)
     assert ctrl.last_status == "rt"
     t, tol = params.thrusters, ctrl.config.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
     plan = ctrl.plan
