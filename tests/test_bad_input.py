@@ -286,3 +286,18 @@ def test_an_internal_failure_is_not_reported_as_bad_input(monkeypatch):
     monkeypatch.setattr(studies.main_job, "simulate", broken)
     with pytest.raises(ValueError, match="internal"):
         main(["sim", "hover"])
+
+
+def test_a_folder_named_like_a_built_in_scenario_does_not_shadow_it(tmp_path, monkeypatch):
+    """``wievle sim hover --out hover`` leaves a folder ``hover`` in the working directory;
+    the next ``wievle sim hover`` (or ``wievle all``) there must still load the built-in
+    (it used to fail: "hover: scenario file not found"), and a folder that is no built-in
+    is refused as a folder, not as a missing file."""
+    from wievle_ocp.scenario import load_scenario
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hover").mkdir()
+    assert load_scenario("hover").name == "hover"
+    (tmp_path / "results").mkdir()
+    with pytest.raises(ScenarioError, match="results: a folder, not a scenario file"):
+        load_scenario("results")

@@ -297,10 +297,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         With a one-line message naming the file and the field.
     """
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    # A file is a scenario file; a folder is not (``wievle sim NAME --out NAME`` leaves a
+    # folder named like the built-in it ran, which must not shadow it).
+    if candidate.suffix == ".toml" or candidate.is_file():
         path = candidate
         if not path.is_file():
             raise ScenarioError(f"{path}: scenario file not found")
+    elif candidate.is_dir() and str(name_or_path) not in scenario_names():
+        raise ScenarioError(f"{candidate}: a folder, not a scenario file (a scenario is a "
+                            "built-in name or a .toml file)")
     else:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
         if not path.is_file():
