@@ -408,8 +408,7 @@ class LinearMPC(HorizonController):
         dense = condense(P, L.u0, L.s0, self._Ad, self._Bd, self._Ed, L.N, (0, 1, 2))
         n_rate = (L.N - 1) * L.m if cfg.rate_limit_n > 0 else 0
         nw = L.N * (L.m + L.ns)
-        own = ({"WV_LINEAR": 1, "WV_REAL_TIME": 0, "WV_YAW": 3, "WV_ITERATE_BUDGET_MS": 0.0,
-                "WV_N": L.N, "WV_NX": L.n, "WV_NS": L.ns, "WV_N_RATE": n_rate, "WV_NW": nw,
+        own = ({"WV_LINEAR": 1, "WV_N": L.N, "WV_NS": L.ns, "WV_N_RATE": n_rate, "WV_NW": nw,
                 "WV_NGEN": L.N * L.ns + n_rate, "WV_QP_ITER_LIMIT": DAQP_ITER_LIMIT},
                {"wv_H": ("double", dense.H), "wv_f_e0": ("double", dense.f_e0),
                 "wv_f_d": ("double", dense.f_d), "wv_pos_e0": ("double", dense.pos_e0),

@@ -172,8 +172,7 @@ class NonlinearMPC(HorizonController):
                 "WV_ITERATE_BUDGET_MS": budget},
                {"wv_model_states": ("int", model_states), "wv_x_hi": ("double", x_hi),
                 "wv_z_lo": ("double", z_lo.copy()), "wv_z_hi": ("double", z_hi.copy()),
-                "wv_q_extra": ("double", q_extra), "wv_Ad": ("double", np.zeros(1)),
-                "wv_Bd": ("double", np.zeros(1)), "wv_Ed": ("double", np.zeros(1))})
+                "wv_q_extra": ("double", q_extra)})
         defines, arrays = merge_data(self._common_data(), self.qp.native_data(),
                                      environment_data(self.env, depth_min, margin), own)
         params, dof, dt, substeps, N = self.params, self.dof, self.dt, self.substeps, L.N

@@ -111,9 +111,9 @@ def select_for_pruning(found: list[CacheEntry], now: float, older_than_days: flo
         For a negative age or size.
     """
     if older_than_days is not None and not older_than_days >= 0.0:
-        raise ValueError(f"--older-than: must be >= 0 days, got {older_than_days}")
+        raise ValueError(f"older_than_days: must be >= 0, got {older_than_days}")
     if max_bytes is not None and max_bytes < 0:
-        raise ValueError(f"--max-size: must be >= 0, got {max_bytes}")
+        raise ValueError(f"max_bytes: must be >= 0, got {max_bytes}")
     doomed = {e.path for e in found
               if e.kind == "unfinished" and now - e.last_used > UNFINISHED_AGE_S}
     finished = [e for e in found if e.kind != "unfinished"]

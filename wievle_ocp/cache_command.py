@@ -24,6 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_cache(args: argparse.Namespace) -> int:
+    # checked here, in the user's units, before anything is printed
     if args.max_size is not None and not args.max_size >= 0.0:
         raise InputError(f"--max-size: must be >= 0 MB, got {args.max_size}")
     if args.older_than is not None and not args.older_than >= 0.0:

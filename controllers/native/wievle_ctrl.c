@@ -91,6 +91,14 @@ static void thrust_bounds(const wievle_ctrl *c, double lo[NU], double hi[NU]) {
   }
 }
 
+/* The first input's bounds [lo, hi]: within the box and within the rate limit of the last
+   thrust prev, or the box's nearest point to it when a health drop put prev out of reach. */
+static void rate_window(double prev, double *lo, double *hi) {
+  double box_lo = *lo, box_hi = *hi;
+  *lo = fmin(fmax(box_lo, prev - WV_RATE_LIMIT_N), box_hi);
+  *hi = fmax(fmin(box_hi, prev + WV_RATE_LIMIT_N), box_lo);
+}
+
 /* Angle wrapped to (-pi, pi] [rad] (models/rotations.py, wrap_angle). */
 static double wrap_angle(double a) { return atan2(sin(a), cos(a)); }
 
@@ -397,12 +405,7 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   for (int k = 0; k < WV_N; ++k)
     for (int j = 0; j < NU; ++j) { z_lo[U0 + k * NU + j] = lo_t[j]; z_hi[U0 + k * NU + j] = hi_t[j]; }
   if (WV_RATE_LIMIT_N > 0.0)
-    for (int j = 0; j < NU; ++j) {
-      /* within the box and within the rate of the last thrust, or the box's nearest
-         point to it when a health drop put the last thrust out of reach */
-      z_lo[U0 + j] = fmin(fmax(lo_t[j], c->t_prev[j] - WV_RATE_LIMIT_N), hi_t[j]);
-      z_hi[U0 + j] = fmax(fmin(hi_t[j], c->t_prev[j] + WV_RATE_LIMIT_N), lo_t[j]);
-    }
+    for (int j = 0; j < NU; ++j) rate_window(c->t_prev[j], &z_lo[U0 + j], &z_hi[U0 + j]);
   /* the iterates start inside the thrust box (a health change moves it): a line-search
      step from the start then stays inside it too, so any accepted iterate is a plan */
   for (int i = U0; i < S0; ++i) z[i] = clip(z[i], z_lo[i], z_hi[i]);
@@ -542,9 +545,28 @@ static void reset_solver(wievle_ctrl *c, const double x0[12]) {
 
 static double daqp_bound(double v) { return fmax(fmin(v, DAQP_INF), -DAQP_INF); }
 
-/* The QP's data at the estimate x and reference ref (f, A, bounds; H is constant). */
-static void dense_data(wievle_ctrl *c, const double x[12], const double ref[4], double e0[8]) {
-  static double G[WV_N * WV_NS * 3], Gw[WV_N * WV_NS * 3], g[WV_N * WV_NS];
+/* Axis a (x, y, z) of the predicted error position of stage k (x_{k+1}):
+   P0_k e0 + PD_k d, plus PU_k U when the inputs u are given (controllers/condensing.py). */
+static double stage_position(int k, int a, const double e0[8], const double d[4],
+                             const double *u) {
+  const int row = k * 3 + a;
+  double p = 0.0;
+  for (int j = 0; j < 8; ++j) p += wv_pos_e0[row * 8 + j] * e0[j];
+  for (int j = 0; j < 4; ++j) p += wv_pos_d[row * 4 + j] * d[j];
+  if (u != NULL)
+    for (int i = 0; i < NUU; ++i) p += wv_pos_u[row * NUU + i] * u[i];
+  return p;
+}
+
+/* Walls and blocks turn with the error frame (and blocks move with the plan): only then do
+   the soft rows' coefficients change from step to step; the depth and rate rows are fixed. */
+#define ROWS_CHANGE (WV_NWALLS + WV_NBOXES > 0)
+
+/* The QP's data at the estimate x and reference ref: f and the bounds, and with `rows` the
+   general rows A too (H is constant). */
+static void dense_data(wievle_ctrl *c, const double x[12], const double ref[4], int rows,
+                       double e0[8]) {
+  static double Gw[WV_N * WV_NS * 3], g[WV_N * WV_NS];
   ned_to_yaw(x[5], x[0] - ref[0], x[1] - ref[1], e0);
   e0[2] = x[2] - ref[2];
   e0[3] = wrap_angle(x[5] - ref[3]);
@@ -571,41 +593,38 @@ static void dense_data(wievle_ctrl *c, const double x[12], const double ref[4], 
       c->bu[k * NU + j] = hi_t[j] - wv_hover_nominal[j];
     }
   if (WV_RATE_LIMIT_N > 0.0)
-    for (int j = 0; j < NU; ++j) {
-      double du_prev = c->t_prev[j] - wv_hover_nominal[j];
-      double box_lo = c->bl[j], box_hi = c->bu[j];
-      c->bl[j] = fmin(fmax(box_lo, du_prev - WV_RATE_LIMIT_N), box_hi);
-      c->bu[j] = fmax(fmin(box_hi, du_prev + WV_RATE_LIMIT_N), box_lo);
-    }
+    for (int j = 0; j < NU; ++j)
+      rate_window(c->t_prev[j] - wv_hover_nominal[j], &c->bl[j], &c->bu[j]);
   for (int i = NUU; i < WV_NW; ++i) { c->bl[i] = 0.0; c->bu[i] = DAQP_INF; }
   /* soft rows in earth coordinates, p = p_ref + R e: G_e = G_world [R, 0; 0, 1], on the
      condensed positions p_k = P0_k e0 + PU_k U + PD_k d */
   soft_rows(c->world_xy, Gw, g);
-  memset(c->A, 0, sizeof c->A);
+  if (rows) memset(c->A, 0, sizeof c->A);
   for (int r = 0; r < WV_N * WV_NS; ++r) {
     const double *gw = Gw + 3 * r;
-    double *Gr = G + 3 * r, *row = c->A + r * WV_NW;
+    double Gr[3], *row = c->A + r * WV_NW;
     ned_to_yaw(x[5], gw[0], gw[1], Gr);   /* the row times R: R^T applied to it */
     Gr[2] = gw[2];
     double rhs = g[r] - (gw[0] * ref[0] + gw[1] * ref[1] + gw[2] * ref[2]);
     int k = r / WV_NS;
     for (int a = 0; a < 3; ++a) {
       if (Gr[a] == 0.0) continue;
-      const double *pu = wv_pos_u + (k * 3 + a) * NUU;
-      for (int i = 0; i < NUU; ++i) row[i] += Gr[a] * pu[i];
-      double p = 0.0;
-      for (int j = 0; j < 8; ++j) p += wv_pos_e0[(k * 3 + a) * 8 + j] * e0[j];
-      for (int j = 0; j < 4; ++j) p += wv_pos_d[(k * 3 + a) * 4 + j] * d[j];
-      rhs -= Gr[a] * p;
+      if (rows) {
+        const double *pu = wv_pos_u + (k * 3 + a) * NUU;
+        for (int i = 0; i < NUU; ++i) row[i] += Gr[a] * pu[i];
+      }
+      rhs -= Gr[a] * stage_position(k, a, e0, d, NULL);
     }
-    row[NUU + r] = 1.0;
+    if (rows) row[NUU + r] = 1.0;
     c->bl[WV_NW + r] = daqp_bound(rhs);
     c->bu[WV_NW + r] = DAQP_INF;
   }
   for (int r = 0; r < WV_N_RATE; ++r) {   /* -rate <= u_{k+1} - u_k <= rate, k = 0..N-2 */
-    double *row = c->A + (WV_N * WV_NS + r) * WV_NW;
-    row[NU + r] = 1.0;
-    row[r] = -1.0;
+    if (rows) {
+      double *row = c->A + (WV_N * WV_NS + r) * WV_NW;
+      row[NU + r] = 1.0;
+      row[r] = -1.0;
+    }
     c->bl[WV_NW + WV_N * WV_NS + r] = -WV_RATE_LIMIT_N;
     c->bu[WV_NW + WV_N * WV_NS + r] = WV_RATE_LIMIT_N;
   }
@@ -614,7 +633,7 @@ static void dense_data(wievle_ctrl *c, const double x[12], const double ref[4], 
 static int dense_setup(wievle_ctrl *c, const double x0[12]) {
   double e0[8], ref[4] = {x0[0], x0[1], x0[2], x0[5]};
   memcpy(c->H, wv_H, sizeof c->H);
-  dense_data(c, x0, ref, e0);   /* any valid data: every step updates all but H */
+  dense_data(c, x0, ref, 1, e0);   /* any valid data: the steps update f and the bounds */
   c->qp.n = WV_NW;
   c->qp.m = WV_NW + WV_NGEN;
   c->qp.ms = WV_NW;
@@ -644,16 +663,16 @@ static void dense_free(wievle_ctrl *c) {
 static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
                  int *status) {
   double e0[8], tic = now_ms();
-  dense_data(c, x, ref, e0);
+  dense_data(c, x, ref, ROWS_CHANGE, e0);
   *status = WIEVLE_STATUS_OK;
   *iterations = c->qp_iterations = 0;
   c->has_cand = 0;
-  if (!all_finite(c->f, WV_NW) || !all_finite(c->A, WV_NGEN * WV_NW)) {
+  if (!all_finite(c->f, WV_NW) || (ROWS_CHANGE && !all_finite(c->A, WV_NGEN * WV_NW))) {
     c->qp_ms += now_ms() - tic;
     return 0;
   }
   int mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
-  if (memcmp(c->A, c->A_last, sizeof c->A) != 0) {   /* walls turn with the error frame */
+  if (ROWS_CHANGE && memcmp(c->A, c->A_last, sizeof c->A) != 0) {
     mask |= DAQP_UPDATE_M;
     memcpy(c->A_last, c->A, sizeof c->A);
   }
@@ -670,16 +689,9 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
   *iterations = c->qp_iterations = res.iter;
   memcpy(c->cand_u, c->w_opt, sizeof c->cand_u);
   for (int k = 0; k < WV_N; ++k) {   /* predicted earth positions: p_ref + R e */
-    double e[2];
-    for (int a = 0; a < 2; ++a) {
-      double p = 0.0;
-      for (int j = 0; j < 8; ++j) p += wv_pos_e0[(k * 3 + a) * 8 + j] * e0[j];
-      for (int j = 0; j < 4; ++j) p += wv_pos_d[(k * 3 + a) * 4 + j] * c->d_body[j];
-      for (int i = 0; i < NUU; ++i) p += wv_pos_u[(k * 3 + a) * NUU + i] * c->w_opt[i];
-      e[a] = p;
-    }
     double pw[2];
-    yaw_to_ned(x[5], e[0], e[1], pw);
+    yaw_to_ned(x[5], stage_position(k, 0, e0, c->d_body, c->w_opt),
+               stage_position(k, 1, e0, c->d_body, c->w_opt), pw);
     c->cand_world[2 * k] = ref[0] + pw[0];
     c->cand_world[2 * k + 1] = ref[1] + pw[1];
   }
