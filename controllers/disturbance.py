@@ -42,8 +42,9 @@ import numpy as np
 
 from controllers.prediction import (
     N_DISTURBANCE,
+    N_THRUST,
     rk4_substeps,
-    shooting_expression,
+    sensitivity_substep,
     velocity_bounds,
 )
 from models.codegen import Evaluator, compiled
@@ -155,13 +156,15 @@ def observer_function(params: VehicleParams, dt: float) -> ca.Function:
     """The observer's one-step prediction: (x (8,), T (4,), d (4,)) ->
     (x_next (8,), d nu_next / d T (4, 4)).
 
-    x_next is the MPC's shooting interval (:func:`controllers.prediction.shooting_expression`,
-    sub-steps for the velocity bounds); only d nu+ / d T is formed (half the cost of the
+    x_next is the MPC's shooting interval (:func:`controllers.prediction.shooting_map`,
+    sub-steps for the velocity bounds); only dx+ / dT is propagated (half the cost of the
     full Jacobians). Interpreted; :class:`DisturbanceObserver` compiles it, the MPCs
     generate it into their C step (:mod:`controllers.native`).
     """
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
-    x, thrust, d, x_next = shooting_expression(params, 4, dt, substeps)
-    x_next = ca.Function("F", [x, thrust, d], [x_next], {"cse": True})(x, thrust, d)
-    return ca.Function("observer_step", [x, thrust, d],
-                       [x_next, ca.densify(ca.jacobian(x_next[4:8], thrust))], {"cse": True})
+    sens, _ = sensitivity_substep(params, 4, dt / substeps, ())
+    x, thrust, d = ca.MX.sym("x", 8), ca.MX.sym("T", N_THRUST), ca.MX.sym("d", N_DISTURBANCE)
+    x_next, S = x, ca.MX.zeros(8, N_THRUST)
+    for _ in range(substeps):
+        x_next, S = sens(x_next, S, thrust, d)
+    return ca.Function("observer_step", [x, thrust, d], [x_next, S[4:8, :]])

@@ -49,8 +49,9 @@ import scipy.sparse as sp
 from models.codegen import cache_dir
 from models.compile_cache import mark_used
 
-#: -O2 for the step and OSQP; the CasADi maps at -O1 (:data:`models.codegen.CFLAGS`: as
-#: fast, and GCC's time on a 100 000-line straight-line function grows steeply with -O2).
+#: -O2 for the step and OSQP; the CasADi maps at -O1 (:data:`models.codegen.CFLAGS`): on
+#: the sub-step loop of the shooting map -O2 and -O3 were within the run-to-run spread
+#: (4-DOF 0.23 / 0.24 / 0.23 ms, 6-DOF 1.54 / 1.46 / 1.47 ms per 20 stages).
 #: No -ffast-math, no -march: the export must compute what the simulation computed.
 CFLAGS = ("-O2", "-fPIC", "-std=c99")
 MODEL_CFLAGS = ("-O1", "-fPIC", "-std=c99")
@@ -104,10 +105,9 @@ class OSQPProblem:
 class ModelCode:
     """The CasADi Functions of a controller's C step, built only when their C is not cached.
 
-    Building the shooting map with common-subexpression elimination takes seconds (2.5 s
-    for the 4-DOF thesis map); the generated C is therefore cached under ``key``, which
-    names what determines it (vehicle, rates, sizes, the CasADi version and the source of
-    the modules that build the expressions).
+    The generated C is cached under ``key``, which names what determines it (vehicle,
+    rates, sizes, the CasADi version and the source of the modules that build the
+    expressions); the Functions are built only when it is not there.
 
     Attributes
     ----------

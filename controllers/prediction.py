@@ -7,6 +7,14 @@ observer). The thesis preset is stiff (quadratic drag 70.5 |v| v N on 2.27 kg; y
 4.76 |r| r N m on 0.051 kg m^2), so the sub-steps are chosen from the largest damping rate
 at the prediction's velocity bounds (:func:`rk4_substeps`).
 
+The Jacobians are propagated sub-step by sub-step (:func:`sensitivity_substep`) rather than
+differentiated through the interval's unrolled expression. The derivative is the same (to
+rounding, ``tests/test_fast_paths.py``), but the generated C is one sub-step's code called
+in a loop. Unrolled, the 6-DOF interval's Jacobian was 3 MB of straight-line code: it ran
+from outside the instruction cache, at 5.7 ms per 20 stages, and took GCC 35-46 s. The
+loop is 0.19 MB, runs in 1.5 ms and compiles in 1.6 s. The 4-DOF map went from 0.55 to
+0.36 ms and from 19 s to 0.5 s of GCC (docs/mpc.md, "Measured").
+
 The maps are built once per process for each vehicle and rate, like the velocity bounds;
 the MPCs run them as generated C (:mod:`controllers.native`).
 """
@@ -65,9 +73,13 @@ def rk4_substeps(params: VehicleParams, dt: float, nu_max: np.ndarray) -> int:
 @lru_cache(maxsize=32)
 def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: int
                  ) -> tuple[ca.Function, ca.Function]:
-    """The shooting map F (:func:`shooting_expression`) at N stages at once, alone and with
-    its Jacobians (interpreted: the nonlinear MPC generates them into its C step,
-    :mod:`controllers.native`).
+    """The shooting map F at N stages at once, alone and with its Jacobians (interpreted:
+    the nonlinear MPC generates them into its C step, :mod:`controllers.native`).
+
+    F is ``substeps`` RK4 steps of dt / substeps (:func:`rk4_substep`), and its Jacobians
+    are propagated through the same sub-steps (:func:`sensitivity_substep`): the generated
+    C is a loop calling one sub-step's code, not the interval's expression unrolled (module
+    docstring).
 
     Returns
     -------
@@ -79,17 +91,25 @@ def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: i
         Jacobians horizontally concatenated; F_0 = F - dF/dx x - dF/dT T is the constant
         of the linearisation F(x + dx, T + dT) ~ F_0 + dF/dx (x + dx) + dF/dT (T + dT).
     """
-    x, thrust, d, x_next = shooting_expression(params, dof, dt, substeps)
-    # Reverse-mode AD (ad_weight 1): n adjoint sweeps for the n outputs instead of n + 4
-    # forward ones; the generated Jacobian map is 27 % (4-DOF) and 18 % (6-DOF) shorter
-    # on the thesis preset (CasADi instruction counts).
-    F = ca.Function("F", [x, thrust, d], [x_next],
-                    {"cse": True, "ad_weight": 1.0, "ad_weight_sp": 1.0})
-    jac = F.factory("F_sens", ["i0", "i1", "i2"], ["o0", "jac:o0:i0", "jac:o0:i1"])
-    value, A, B = jac(x, thrust, d)
-    A, B = ca.densify(A), ca.densify(B)
-    F_jac = ca.Function("F_jac", [x, thrust, d], [value, A, B, value - A @ x - B @ thrust],
-                        {"cse": True})
+    n = _n_states(dof)
+    h = dt / substeps
+    step = rk4_substep(params, dof, h)
+    sens, free = sensitivity_substep(params, dof, h, tuple(range(n)))
+    x, thrust, d = ca.MX.sym("x", n), ca.MX.sym("T", N_THRUST), ca.MX.sym("d", N_DISTURBANCE)
+    value = x
+    for _ in range(substeps):
+        value = step(value, thrust, d)
+    F = ca.Function("F", [x, thrust, d], [value])
+    # A state nothing depends on (a position) keeps its unit column in dF/dx.
+    unit = np.eye(n)
+    S = ca.horzcat(unit[:, list(free)], np.zeros((n, N_THRUST)))
+    x_end = x
+    for _ in range(substeps):
+        x_end, S = sens(x_end, S, thrust, d)
+    columns = iter(ca.horzsplit(S[:, :len(free)]))
+    A = ca.horzcat(*[next(columns) if i in free else ca.MX(unit[:, i]) for i in range(n)])
+    B = S[:, len(free):]
+    F_jac = ca.Function("F_jac", [x, thrust, d], [x_end, A, B, x_end - A @ x - B @ thrust])
     return renamed(F.map(N, "serial"), "wv_F_val"), renamed(F_jac.map(N, "serial"), "wv_F_jac")
 
 
@@ -100,21 +120,58 @@ def renamed(function: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, args, out, function.name_in(), function.name_out())
 
 
-def shooting_expression(params: VehicleParams, dof: int, dt: float, substeps: int
-                        ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
-    """One shooting interval, symbolic: x (n,), T (4,), d (4,) and the expression F(x, T, d).
+def _n_states(dof: int) -> int:
+    return 12 if dof == 6 else 8
 
-    F is ``substeps`` RK4 steps of the fully submerged model (no current) under the
-    disturbance d (module docstring); n = 8 for ``dof`` 4, 12 for 6.
-    """
-    n = 12 if dof == 6 else 8
-    x = ca.SX.sym("x", n)
+
+def _derivative(params: VehicleParams, dof: int) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """x (n,), T (4,), d (4,) and x_dot of the fully submerged model (no current) under the
+    disturbance d (module docstring); n = 8 for ``dof`` 4, 12 for 6."""
+    x = ca.SX.sym("x", _n_states(dof))
     thrust = ca.SX.sym("T", N_THRUST)
     d = ca.SX.sym("d", N_DISTURBANCE)
-    f = ca.Function("f", [x, thrust, d], [state_derivative(
-        params, x, thrust, ca.DM.zeros(3), dof, with_surface=False,
-        external_ned=external_wrench(d))])
-    x_next = x
-    for _ in range(substeps):
-        x_next = rk4_step(lambda s: f(s, thrust, d), x_next, dt / substeps)
-    return x, thrust, d, x_next
+    x_dot = state_derivative(params, x, thrust, ca.DM.zeros(3), dof, with_surface=False,
+                             external_ned=external_wrench(d))
+    return x, thrust, d, x_dot
+
+
+@lru_cache(maxsize=32)
+def rk4_substep(params: VehicleParams, dof: int, h: float) -> ca.Function:
+    """One RK4 step of h [s] of the prediction model: (x (n,), T (4,), d (4,)) -> x+."""
+    x, thrust, d, x_dot = _derivative(params, dof)
+    f = ca.Function("f", [x, thrust, d], [x_dot])
+    return ca.Function("rk4_substep", [x, thrust, d],
+                       [rk4_step(lambda s: f(s, thrust, d), x, h)], {"cse": True})
+
+
+@lru_cache(maxsize=32)
+def sensitivity_substep(params: VehicleParams, dof: int, h: float, wrt: tuple[int, ...]
+                        ) -> tuple[ca.Function, tuple[int, ...]]:
+    """One RK4 step of h [s] with the forward sensitivities of its end state.
+
+    Returns the Function ``rk4_sensitivity``: (x (n,), S (n, k + 4), T (4,), d (4,)) ->
+    (x+, S+), and the k states of ``wrt`` it differentiates with respect to: those the
+    derivative depends on (a position does not, so its column of dx/dx0 stays a unit
+    column). S = d x / d (x0[free], T); S+ = d x+ / d (x0[free], T).
+
+    S+ is RK4 applied to the variational equation S_dot = f_x S + f_T [0 I] alongside x,
+    which is the exact derivative of the RK4 step: differentiating the stages of an
+    explicit Runge-Kutta method gives the same method on the variational equation
+    (internal numerical differentiation, Bock 1981; Hairer, Norsett & Wanner 1993,
+    sec. II.14). Forming f_x once per stage and multiplying its sparse rows into S costs
+    about a fifth of differentiating an interval's unrolled expression, and keeps one
+    sub-step's code small enough to stay in the instruction cache (docs/mpc.md).
+    """
+    x, thrust, d, x_dot = _derivative(params, dof)
+    free = tuple(i for i in wrt if ca.depends_on(x_dot, x[i]))
+    n, k = x.numel(), len(free)
+    S = ca.SX.sym("S", n, k + N_THRUST)
+    f_x = ca.jacobian(x_dot, x)
+    f_T = ca.jacobian(x_dot, thrust)
+    thrust_seed = ca.horzcat(ca.SX.zeros(N_THRUST, k), ca.SX.eye(N_THRUST))
+    augmented = ca.vertcat(x, ca.vec(S))
+    f_aug = ca.Function("f_aug", [augmented, thrust, d], [ca.vertcat(
+        x_dot, ca.vec(f_x @ S + f_T @ thrust_seed))])
+    end = rk4_step(lambda a: f_aug(a, thrust, d), augmented, h)
+    return ca.Function("rk4_sensitivity", [x, S, thrust, d],
+                       [end[:n], ca.reshape(end[n:], n, k + N_THRUST)], {"cse": True}), free

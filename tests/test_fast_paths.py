@@ -12,23 +12,75 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controllers.disturbance import observer_function
 from controllers.nmpc import NonlinearMPC
 from controllers.prediction import (
+    external_wrench,
     rk4_substeps,
-    shooting_expression,
     shooting_map,
     velocity_bounds,
 )
 from models import load_params
 from models.codegen import Evaluator, compiled
+from models.dynamics import state_derivative
+from models.integrators import rk4_step
 from models.output_layer import OutputLayer, ThrustCurve, interp_scalar
+
+
+def unrolled_interval(params, dof: int, dt: float, substeps: int):
+    """The plain shooting interval: ``substeps`` RK4 steps written out as one expression."""
+    n = 12 if dof == 6 else 8
+    x, thrust, d = ca.SX.sym("x", n), ca.SX.sym("T", 4), ca.SX.sym("d", 4)
+    f = ca.Function("f", [x, thrust, d], [state_derivative(
+        params, x, thrust, ca.DM.zeros(3), dof, with_surface=False,
+        external_ned=external_wrench(d))])
+    x_next = x
+    for _ in range(substeps):
+        x_next = rk4_step(lambda s: f(s, thrust, d), x_next, dt / substeps)
+    return x, thrust, d, x_next
+
+
+@pytest.mark.parametrize("preset", ["thesis", "physical"])
+@pytest.mark.parametrize("dof", [4, 6])
+def test_the_propagated_sensitivities_are_the_derivatives_of_the_unrolled_interval(preset, dof):
+    """The shooting map's Jacobians, propagated sub-step by sub-step through the RK4
+    variational equation, equal CasADi's AD of the interval written out as one expression
+    (a different computation of the same derivative: they differ by rounding only)."""
+    params = load_params(preset)
+    dt = 0.1
+    substeps = rk4_substeps(params, dt, velocity_bounds(params))
+    x, thrust, d, x_next = unrolled_interval(params, dof, dt, substeps)
+    A, B = ca.jacobian(x_next, x), ca.jacobian(x_next, thrust)
+    plain = ca.Function("plain", [x, thrust, d], [x_next, A, B, x_next - A @ x - B @ thrust])
+    N = 3
+    F_val, F_jac = shooting_map(params, dof, dt, substeps, N)
+    n = x.numel()
+    rng = np.random.default_rng(5)
+    X = 0.3 * rng.normal(size=(n, N))
+    X[2] += 5.0
+    T = rng.uniform(-15.0, 40.0, (4, N))
+    D = rng.normal(size=(4, N))
+    value, dx, dT, const = (np.asarray(a) for a in F_jac(X, T, D))
+    np.testing.assert_array_equal(np.asarray(F_val(X, T, D)), value)
+    for k in range(N):
+        want = [np.asarray(a) for a in plain(X[:, k], T[:, k], D[:, k])]
+        got = [value[:, [k]], dx[:, k * n:(k + 1) * n], dT[:, 4 * k:4 * k + 4],
+               const[:, [k]]]
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+    if dof == 4:   # the observer propagates only d x+ / d T
+        observed = [np.asarray(a) for a in observer_function(params, dt)(X[:, 0], T[:, 0],
+                                                                         D[:, 0])]
+        want = [np.asarray(a) for a in plain(X[:, 0], T[:, 0], D[:, 0])]
+        np.testing.assert_allclose(observed[0], want[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(observed[1], want[2][4:8], rtol=1e-12, atol=1e-12)
 
 
 def test_the_compiled_shooting_map_equals_the_interpreted_one():
     params = load_params("physical")
     dt = 0.1
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
-    x, thrust, d, x_next = shooting_expression(params, 4, dt, substeps)
+    x, thrust, d, x_next = unrolled_interval(params, 4, dt, substeps)
     interpreted = ca.Function("F", [x, thrust, d], [x_next, ca.jacobian(x_next, thrust)])
     fast = compiled(interpreted)
     rng = np.random.default_rng(3)
