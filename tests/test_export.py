@@ -84,26 +84,19 @@ def fly(request: ExportRequest, health: np.ndarray | None = None
     return recorder, simulate(load_scenario(request.scenario), recorder)
 
 
-# Every MPC on both runs; the converged SQP and the 6-DOF prediction (10-15 ms a step, in
-# Python and again in C) on the corridor only with `pytest -m campaign`: they run the same
-# C file as on pose-fig35, with the corridor's walls exercised by nmpc-rt and mpc-linear.
-_SLOW = pytest.mark.campaign
-CASES = [("nmpc-rt", "pose-fig35"), ("nmpc", "pose-fig35"), ("mpc-linear", "pose-fig35"),
-         # the 6-DOF prediction on the physical vehicle: its shooting map is the one
-         # test_mpc builds anyway (the thesis one compiles for a minute)
-         ("nmpc-6dof-rt", "pose-fig35-physical"), ("nmpc-rt", "mpc-corridor"),
-         ("mpc-linear", "mpc-corridor"), pytest.param("nmpc", "mpc-corridor", marks=_SLOW),
-         pytest.param("nmpc-6dof-rt", "mpc-corridor", marks=_SLOW)]
+# Every MPC on both runs of the issue: pose-fig35 and mpc-corridor (its walls and blocks).
+CASES = [(controller, scenario) for scenario in ("pose-fig35", "mpc-corridor")
+         for controller in ("nmpc-rt", "nmpc", "nmpc-6dof-rt", "mpc-linear")]
 
 
 @pytest.mark.parametrize(("controller", "scenario"), CASES)
 def test_the_export_returns_the_python_controllers_thrusts(controller, scenario, tmp_path):
     request = ExportRequest(controller, scenario=scenario)
     recorder, result = fly(request)
-    # one case builds from nothing (mpc-linear: its generated model, the observer's
-    # step, compiles in seconds; the shooting maps take half a minute to a minute)
+    # two cases build from nothing (the generated model code of a controller compiles in
+    # a second or two); the others reuse the objects the Python library was linked from
     program = build(request, tmp_path / "export",
-                    full=(controller, scenario) == ("mpc-linear", "pose-fig35"))
+                    full=scenario == "pose-fig35" and controller in ("mpc-linear", "nmpc-rt"))
     out = run_example(program, np.array(recorder.lines), "--fail",
                       ",".join(map(str, sorted(FAILED_CALLS))))
     python = np.array(recorder.thrust)

@@ -482,7 +482,7 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
     double ymax = 0.0;
     for (int i = 0; i < WV_N * n; ++i) ymax = fmax(ymax, fabs(y[i]));
     double mu = 1.1 * ymax + 1.0;
-    /* backtracking on the L1 merit function (nmpc.py, _line_search) */
+    /* backtracking on the L1 merit function (nmpc.py, module docstring, item 4) */
     double phi0 = merit(c, z, x0, z_ref, ref[3], q_extra, mu), alpha = 1.0;
     int accepted = 0;
     for (int h = 0; h < MAX_HALVINGS; ++h) {
