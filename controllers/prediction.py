@@ -159,8 +159,8 @@ def sensitivity_substep(params: VehicleParams, dof: int, h: float, wrt: tuple[in
     explicit Runge-Kutta method gives the same method on the variational equation
     (internal numerical differentiation, Bock 1981; Hairer, Norsett & Wanner 1993,
     sec. II.14). Forming f_x once per stage and multiplying its sparse rows into S costs
-    about a fifth of differentiating an interval's unrolled expression, and keeps one
-    sub-step's code small enough to stay in the instruction cache (docs/mpc.md).
+    about as many operations as differentiating the sub-step by AD, but as one sub-step's
+    code it stays in the instruction cache when called in a loop (docs/mpc.md).
     """
     x, thrust, d, x_dot = _derivative(params, dof)
     free = tuple(i for i in wrt if ca.depends_on(x_dot, x[i]))
