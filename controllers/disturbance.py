@@ -157,8 +157,8 @@ def observer_function(params: VehicleParams, dt: float) -> ca.Function:
     (x_next (8,), d nu_next / d T (4, 4)).
 
     x_next is the MPC's shooting interval (:func:`controllers.prediction.shooting_map`,
-    sub-steps for the velocity bounds); only dx+ / dT is propagated (half the cost of the
-    full Jacobians). Interpreted; :class:`DisturbanceObserver` compiles it, the MPCs
+    sub-steps for the velocity bounds); only dx+ / dT is propagated (4 sensitivity columns,
+    the full Jacobians carry 9). Interpreted; :class:`DisturbanceObserver` compiles it, the MPCs
     generate it into their C step (:mod:`controllers.native`).
     """
     substeps = rk4_substeps(params, dt, velocity_bounds(params))

@@ -84,7 +84,7 @@ def fly(request: ExportRequest, health: np.ndarray | None = None
     return recorder, simulate(load_scenario(request.scenario), recorder)
 
 
-# Every MPC on both runs of the issue: pose-fig35 and mpc-corridor (its walls and blocks).
+# Every MPC on pose-fig35 and on mpc-corridor (its walls and blocks).
 CASES = [(controller, scenario) for scenario in ("pose-fig35", "mpc-corridor")
          for controller in ("nmpc-rt", "nmpc", "nmpc-6dof-rt", "mpc-linear")]
 
