@@ -9,11 +9,12 @@ at the prediction's velocity bounds (:func:`rk4_substeps`).
 
 The Jacobians are propagated sub-step by sub-step (:func:`sensitivity_substep`) rather than
 differentiated through the interval's unrolled expression. The derivative is the same (to
-rounding, ``tests/test_fast_paths.py``), but the generated C is one sub-step's code called
-in a loop. Unrolled, the 6-DOF interval's Jacobian was 3 MB of straight-line code: it ran
-from outside the instruction cache, at 5.7 ms per 20 stages, and took GCC 35-46 s. The
-loop is 0.19 MB, runs in 1.5 ms and compiles in 1.6 s. The 4-DOF map went from 0.55 to
-0.36 ms and from 19 s to 0.5 s of GCC (docs/mpc.md, "Measured").
+rounding, ``tests/test_fast_paths.py``), but the generated C holds one sub-step's code,
+called once per sub-step. Unrolled, the 6-DOF interval's Jacobian was 3 MB of straight-line
+code: it ran from outside the instruction cache, at 5.7 ms per 20 stages, and took GCC
+35-46 s. Now it is 0.19 MB, runs in 1.5 ms (both through ``casadi.external``; about 1.0 ms
+inside the MPC's C step) and compiles in 1.6 s. The 4-DOF map went from 0.55 to 0.36 ms in
+the same measurement, and from 19 s to 0.5 s of GCC (docs/mpc.md, "Measured").
 
 The maps are built once per process for each vehicle and rate, like the velocity bounds;
 the MPCs run them as generated C (:mod:`controllers.native`).
@@ -160,7 +161,7 @@ def sensitivity_substep(params: VehicleParams, dof: int, h: float, wrt: tuple[in
     (internal numerical differentiation, Bock 1981; Hairer, Norsett & Wanner 1993,
     sec. II.14). Forming f_x once per stage and multiplying its sparse rows into S costs
     about as many operations as differentiating the sub-step by AD, but as one sub-step's
-    code it stays in the instruction cache when called in a loop (docs/mpc.md).
+    code it stays in the instruction cache when called for every sub-step (docs/mpc.md).
     """
     x, thrust, d, x_dot = _derivative(params, dof)
     free = tuple(i for i in wrt if ca.depends_on(x_dot, x[i]))

@@ -76,7 +76,7 @@ def test_the_propagated_sensitivities_are_the_derivatives_of_the_unrolled_interv
         np.testing.assert_allclose(observed[1], want[2][4:8], rtol=1e-12, atol=1e-12)
 
 
-def test_the_compiled_shooting_map_equals_the_interpreted_one():
+def test_a_compiled_casadi_function_equals_the_interpreted_one():
     params = load_params("physical")
     dt = 0.1
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
