@@ -43,6 +43,7 @@ import numpy as np
 from controllers.prediction import (
     N_DISTURBANCE,
     N_THRUST,
+    propagated,
     rk4_substeps,
     sensitivity_substep,
     velocity_bounds,
@@ -164,7 +165,5 @@ def observer_function(params: VehicleParams, dt: float) -> ca.Function:
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
     sens, _ = sensitivity_substep(params, 4, dt / substeps, ())
     x, thrust, d = ca.MX.sym("x", 8), ca.MX.sym("T", N_THRUST), ca.MX.sym("d", N_DISTURBANCE)
-    x_next, S = x, ca.MX.zeros(8, N_THRUST)
-    for _ in range(substeps):
-        x_next, S = sens(x_next, S, thrust, d)
+    x_next, S = propagated(sens, substeps, x, ca.MX.zeros(8, N_THRUST), thrust, d)
     return ca.Function("observer_step", [x, thrust, d], [x_next, S[4:8, :]])

@@ -104,14 +104,21 @@ def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: i
     # A state nothing depends on (a position) keeps its unit column in dF/dx.
     unit = np.eye(n)
     S = ca.horzcat(unit[:, list(free)], np.zeros((n, N_THRUST)))
-    x_end = x
-    for _ in range(substeps):
-        x_end, S = sens(x_end, S, thrust, d)
+    x_end, S = propagated(sens, substeps, x, S, thrust, d)
     columns = iter(ca.horzsplit(S[:, :len(free)]))
     A = ca.horzcat(*[next(columns) if i in free else ca.MX(unit[:, i]) for i in range(n)])
     B = S[:, len(free):]
     F_jac = ca.Function("F_jac", [x, thrust, d], [x_end, A, B, x_end - A @ x - B @ thrust])
     return renamed(F.map(N, "serial"), "wv_F_val"), renamed(F_jac.map(N, "serial"), "wv_F_jac")
+
+
+def propagated(sens: ca.Function, substeps: int, x: ca.MX, S: ca.MX, thrust: ca.MX,
+               d: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """The state and sensitivities after ``substeps`` calls of a sub-step Function of
+    :func:`sensitivity_substep` from (x, S) under constant T and d."""
+    for _ in range(substeps):
+        x, S = sens(x, S, thrust, d)
+    return x, S
 
 
 def renamed(function: ca.Function, name: str) -> ca.Function:
