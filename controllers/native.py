@@ -53,7 +53,7 @@ from models.compile_cache import mark_used
 #: the sub-step loop of the shooting map -O2 and -O3 were within the run-to-run spread
 #: (4-DOF 0.23 / 0.24 / 0.23 ms, 6-DOF 1.54 / 1.46 / 1.47 ms per 20 stages).
 #: No -ffast-math, no -march: the export must compute what the simulation computed.
-CFLAGS = ("-O2", "-fPIC", "-std=c99")
+CFLAGS = ("-O2", "-fPIC", "-std=c99", "-pthread")
 MODEL_CFLAGS = ("-O1", "-fPIC", "-std=c99")
 OSQP_PREFIX = "wv_"
 GLUE_FILES = ("wievle_ctrl.c", "wievle_ctrl.h")
@@ -366,7 +366,7 @@ def build_library(problem: NativeProblem) -> Path:
         with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
             objects = list(pool.map(compile_one, jobs))
         target = folder / library.name
-        _run([cc, "-shared", *map(str, objects), "-o", str(target), "-lm"])
+        _run([cc, "-shared", "-pthread", *map(str, objects), "-o", str(target), "-lm"])
         os.replace(target, library)
     return library
 

@@ -38,7 +38,8 @@ on the x_0-eliminated structure or ran 23 ms per QP without converging; ipopt so
 same NLP (~110 ms warm). Each iteration of the loop (C, ``solve`` in
 ``controllers/native/wievle_ctrl.c``) is
 
-1. F, dF/dx, dF/du at every stage in one call of the generated shooting map;
+1. F, dF/dx, dF/du at every stage from the generated shooting map of one stage (the
+   stages are independent: the 6-DOF model shares them between two threads);
 2. a Gauss-Newton model of the cost (a weighted sum of squared residuals, Hessian
    J^T W J, always positive semi-definite, so every QP is convex; Bock 1983), exact in
    everything but the yaw residual's curvature;
@@ -94,6 +95,13 @@ _ITERATE_SHARE = 0.5
 # the step (pose-fig35: 1.2 -> 0.68 ms) with the same closed loop, while the converged
 # SQP kept ten (with one it stalled in mpc-corridor). docs/mpc.md has the numbers.
 _RTI_SCALING = 1
+# Threads for the shooting map's Jacobians in the C step, by model: each takes a share of
+# the stages (controllers/native/wievle_ctrl.c; the thrusts do not depend on the count).
+# Measured with `wievle bench mpc`, in the same runs as the one-thread code: two took the
+# 6-DOF map from 1.09-1.42 to 0.66-0.74 ms per step; on the 4-DOF map (0.15 ms) they did
+# not help (0.16-0.19 ms, and the full SQP's 2.0-2.1 went to 2.5 ms): handing a range to a
+# sleeping thread costs about what its half of the stages saves.
+_STAGE_THREADS = {4: 1, 6: 2}
 
 
 class NonlinearMPC(HorizonController):
@@ -169,15 +177,17 @@ class NonlinearMPC(HorizonController):
         budget = _ITERATE_SHARE * cfg.time_budget_ms if cfg.time_budget_ms > 0.0 else math.inf
         model_states = np.arange(12) if self.dof == 6 else np.array(DOF4_IN_DOF6)
         own = ({"WV_LINEAR": 0, "WV_REAL_TIME": int(self.real_time), "WV_YAW": _YAW[self.dof],
-                "WV_ITERATE_BUDGET_MS": budget},
+                "WV_ITERATE_BUDGET_MS": budget,
+                "WV_STAGE_THREADS_DEFAULT": _STAGE_THREADS[self.dof]},
                {"wv_model_states": ("int", model_states), "wv_x_hi": ("double", x_hi),
                 "wv_z_lo": ("double", z_lo.copy()), "wv_z_hi": ("double", z_hi.copy()),
                 "wv_q_extra": ("double", q_extra)})
         defines, arrays = merge_data(self._common_data(), self.qp.native_data(),
                                      environment_data(self.env, depth_min, margin), own)
         params, dof, dt, substeps, N = self.params, self.dof, self.dt, self.substeps, L.N
-        model = self._model_code("nmpc", dof, substeps, N,
-                                 extra=lambda: shooting_map(params, dof, dt, substeps, N))
+        # one stage's map: the C step runs it for every stage (in threads for 6 DOF)
+        model = self._model_code("nmpc", dof, substeps,
+                                 extra=lambda: shooting_map(params, dof, dt, substeps, 1))
         # OSQP's initial data: the QP of a start at hover, with the ZOH linearisation there
         # (the first step's linearisation, to first order; it sets OSQP's scaling only).
         point = trim(params, HOVER_DEPTH_M).require()

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from controllers.horizon import HorizonController
-from controllers.native import compile_jobs, library_path, object_path
+from controllers.native import CFLAGS, compile_jobs, library_path, object_path
 from wievle_ocp.export import ExportRequest, build_controller, export
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario
@@ -51,10 +51,11 @@ class Recorder:
         return thrust
 
 
-def build(request: ExportRequest, folder: Path, full: bool) -> Path:
-    """Export and ``make``. Unless ``full``, the objects the Python controller's library
-    was linked from (the same text, flags and compiler: controllers/native.py) are put
-    where make expects them, so make compiles the example program and links."""
+def build(request: ExportRequest, folder: Path, full: bool, *make_args: str) -> Path:
+    """Export and ``make`` (with ``make_args``). Unless ``full``, the objects the Python
+    controller's library was linked from (the same text, flags and compiler:
+    controllers/native.py) are put where make expects them, so make compiles the example
+    program and links."""
     export(request, folder)
     if not full:
         for source, headers, flags in compile_jobs(folder):
@@ -62,7 +63,8 @@ def build(request: ExportRequest, folder: Path, full: bool) -> Path:
             if cached.is_file():
                 shutil.copyfile(cached, source.with_suffix(".o"))
                 source.with_suffix(".o").touch()
-    subprocess.run(["make", "-j2", "-C", str(folder)], check=True, capture_output=True)
+    subprocess.run(["make", "-j2", "-C", str(folder), *make_args], check=True,
+                   capture_output=True)
     return folder / "wievle_ctrl_example"
 
 
@@ -117,6 +119,20 @@ def test_the_export_returns_the_python_controllers_thrusts(controller, scenario,
     sc = load_scenario(scenario)
     assert sc.environment.clearance(result.x[:, 0:2], sc.vehicle_params().hull.radius_m
                                     ).min() >= 0.0
+
+
+@pytest.mark.parametrize(("controller", "threads"), [("nmpc-6dof-rt", 3), ("nmpc", 2)])
+def test_the_thrusts_do_not_depend_on_the_stage_threads(controller, threads, tmp_path):
+    """The shooting map's stages shared among another number of threads than the Python
+    controller's (nmpc-6dof-rt: 2, split 10 / 10 here 6 / 7 / 7; nmpc: 1, here 2, through
+    every SQP iteration and fallback) give its thrusts (controllers/native/wievle_ctrl.c)."""
+    request = ExportRequest(controller, scenario="pose-fig35")
+    recorder, _ = fly(request)
+    flags = " ".join((*CFLAGS, f"-DWV_STAGE_THREADS={threads}"))
+    program = build(request, tmp_path / "export", True, f"CFLAGS={flags}")
+    out = run_example(program, np.array(recorder.lines), "--fail",
+                      ",".join(map(str, sorted(FAILED_CALLS))))
+    np.testing.assert_allclose(out[:, 1:], np.array(recorder.thrust), rtol=0.0, atol=TOL_N)
 
 
 @pytest.mark.parametrize("controller", ["nmpc-rt", "mpc-linear"])

@@ -6,6 +6,9 @@ scalar output layer against NumPy's ``interp``.
 
 from __future__ import annotations
 
+import multiprocessing
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers.disturbance import observer_function
+from controllers.mpc_config import load_mpc_config
 from controllers.nmpc import NonlinearMPC
 from controllers.prediction import (
     external_wrench,
@@ -25,6 +29,7 @@ from models.codegen import Evaluator, compiled
 from models.dynamics import state_derivative
 from models.integrators import rk4_step
 from models.output_layer import OutputLayer, ThrustCurve, interp_scalar
+from models.trim import HOVER_DEPTH_M, trim
 
 
 def unrolled_interval(params, dof: int, dt: float, substeps: int):
@@ -104,6 +109,38 @@ def test_the_mpc_c_step_evaluates_the_interpreted_shooting_map():
             rng.uniform(-15.0, 40.0, (4, N)), rng.normal(size=(4, N)))
     for a, b in zip(interpreted(*args), in_library(*args), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def _steps(ctrl: NonlinearMPC, x: np.ndarray, reference: np.ndarray, count: int,
+           queue: object = None) -> list[np.ndarray]:
+    thrusts = [ctrl.step(0.1 * k, x, reference) for k in range(1, count + 1)]
+    if queue is not None:
+        queue.put(thrusts)
+    return thrusts
+
+
+def test_a_forked_child_runs_the_parents_threaded_mpc():
+    """fork() keeps only the calling thread: a 6-DOF MPC whose stage threads started (and
+    ran) in the parent must step in the child without them (no hang) and give the
+    parent's thrusts (studies fork worker processes)."""
+    params = load_params("thesis")
+    ctrl = NonlinearMPC(params, replace(load_mpc_config("thesis"), dof=6), real_time=True)
+    x = trim(params, HOVER_DEPTH_M).require().x
+    reference = np.array([1.0, 1.0, HOVER_DEPTH_M + 0.5, 0.3])
+    ctrl.reset(x)
+    _steps(ctrl, x, reference, 2)
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    child = context.Process(target=_steps, args=(ctrl, x, reference, 3, queue))
+    child.start()
+    try:
+        in_child = queue.get(timeout=60.0)
+    finally:
+        child.join(timeout=10.0)
+        if child.is_alive():
+            child.kill()
+    in_parent = _steps(ctrl, x, reference, 3)
+    np.testing.assert_array_equal(np.array(in_child), np.array(in_parent))
 
 
 def test_compiled_falls_back_to_the_interpreted_function_without_a_compiler(monkeypatch):

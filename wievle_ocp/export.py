@@ -145,7 +145,7 @@ libwievle_ctrl.a: $(OBJ)
 \tar rcs $@ $^
 
 wievle_ctrl_example: wievle_ctrl_example.o libwievle_ctrl.a
-\t$(CC) -o $@ $^ -lm
+\t$(CC) -pthread -o $@ $^ -lm
 
 clean:
 \trm -f $(OBJ) wievle_ctrl_example.o libwievle_ctrl.a wievle_ctrl_example
@@ -161,6 +161,11 @@ def _readme(ctrl: HorizonController, request: ExportRequest, problem: NativeProb
     source = f"scenario `{request.scenario}`" if request.scenario else "no scenario"
     solver = ("`osqp/`: OSQP's embedded code generation" if problem.qp is not None else
               "`daqp/`: DAQP, the dense active-set solver, MIT licence")
+    threads = problem.defines.get("WV_STAGE_THREADS_DEFAULT")
+    threads_note = "" if threads is None else (
+        f"\nThe shooting map's stages are evaluated in {threads} thread(s) (the simulation's\n"
+        f"choice for this model); for a board with N cores, `make CFLAGS=\"{' '.join(CFLAGS)}\n"
+        f"-DWV_STAGE_THREADS=N\"` shares them among N (the thrusts are the same for any N).\n")
     return f"""# `{ctrl.name}` for the `{ctrl.params.name}` vehicle, as C
 
 Exported by `wievle export {ctrl.name}` (wievle-ocp) from {source}. The Python controller
@@ -176,8 +181,9 @@ x health, depth >= {s['depth_min_m']:g} m (soft), {walls}, disturbance observer 
 
     make            # libwievle_ctrl.a and wievle_ctrl_example; CC=... to cross-compile
 
-Needs a C99 compiler and `make`; nothing else (the QP solver is in {solver}).
-
+Needs a C99 compiler with POSIX threads and `make`; nothing else (the QP solver is in
+{solver}).
+{threads_note}
 ## API (`wievle_ctrl.h`)
 
 ```c
@@ -217,8 +223,8 @@ controller ran every {s['dt_s']} s, on the estimate when an estimator was in the
 Build on (or cross-compile for) the board, link `libwievle_ctrl.a` into the program that
 reads the navigation estimate and writes the thrusts, and call the step at the rate above
 from one thread (one controller per process: OSQP's generated workspace is static). The
-step allocates no memory: OSQP's workspace is static, DAQP's is allocated once by
-`wievle_ctrl_new`.
+step allocates no memory and starts no threads: OSQP's workspace is static, DAQP's and
+the stage threads are set up once by `wievle_ctrl_new`.
 Measure the step on the board first (`wievle bench mpc` numbers
 are for the development machine; docs/compute.md gives the slowdown to expect) and set
 `time_budget_ms` in the MPC settings below the period if a late solve must fall back.

@@ -8,7 +8,7 @@
  * generation, embedded mode 2); the linear MPC's condensed QP on DAQP (daqp/, vendored;
  * controllers/condensing.py has its formulation).
  */
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200112L
 #include "wievle_ctrl.h"
 
 #include <math.h>
@@ -25,10 +25,37 @@
 #include "osqp.h"
 #include "wv_workspace.h"
 #endif
+/* Threads that evaluate the shooting map's Jacobians, each on its share of the stages.
+   The stages are independent, so the results do not depend on the count. The Python
+   build sets WV_STAGE_THREADS_DEFAULT (controllers/nmpc.py: 2 for the 6-DOF map, 1 for
+   the 4-DOF one, where handing half the stages to another thread costs what it saves);
+   an export can be built with -DWV_STAGE_THREADS=N for a board with N cores. */
+#ifndef WV_STAGE_THREADS
+#ifdef WV_STAGE_THREADS_DEFAULT
+#define WV_STAGE_THREADS WV_STAGE_THREADS_DEFAULT
+#else
+#define WV_STAGE_THREADS 1
+#endif
+#endif
+#if WV_STAGE_THREADS < 1
+#error "WV_STAGE_THREADS must be >= 1"
+#endif
+
+#if !WV_LINEAR && WV_STAGE_THREADS > 1
+#include <pthread.h>
+#endif
 
 #define NU 4
 #define TWO_PI 6.283185307179586
 #define MAX_HALVINGS 4
+
+/* CasADi work memory for one caller of the generated functions. */
+typedef struct {
+  casadi_int *iw;
+  double *w;
+  const double **arg;
+  double **res;
+} casadi_work;
 
 struct wievle_ctrl {
   double health[NU], hover[NU];            /* health, hover trim clipped into its bounds */
@@ -66,11 +93,11 @@ struct wievle_ctrl {
   /* statistics */
   int status, iterations, qp_iterations;
   double solve_ms, model_ms, qp_ms;        /* the step, its model evaluations, its QPs */
-  /* CasADi work memory */
-  casadi_int *iw;
-  double *w;
-  const double **arg;
-  double **res;
+  /* CasADi work memory: [0] for the step, the others for the stage threads */
+  casadi_work work[WV_STAGE_THREADS];
+#if !WV_LINEAR && WV_STAGE_THREADS > 1
+  struct stage_pool *workers;              /* WV_STAGE_THREADS - 1 threads, from _new */
+#endif
 };
 
 static int g_instances = 0;
@@ -156,10 +183,11 @@ static void observer_update(wievle_ctrl *c, const double x_hat[12]) {
 #if WV_OBSERVER
   if (!c->obs_has_prev) return;
   double predicted[8], J[16];   /* J: d nu+ / d T, column-major (CasADi) */
-  c->arg[0] = c->obs_x; c->arg[1] = c->obs_T; c->arg[2] = c->d_hat;
-  c->res[0] = predicted; c->res[1] = J;
+  casadi_work *m = &c->work[0];
+  m->arg[0] = c->obs_x; m->arg[1] = c->obs_T; m->arg[2] = c->d_hat;
+  m->res[0] = predicted; m->res[1] = J;
   double tic = now_ms();
-  wv_obs(c->arg, c->res, c->iw, c->w, 0);
+  wv_obs(m->arg, m->res, m->iw, m->w, 0);
   c->model_ms += now_ms() - tic;
   double nu_error[4];
   for (int i = 0; i < 4; ++i) nu_error[i] = x_hat[DOF4[4 + i]] - predicted[4 + i];
@@ -327,22 +355,147 @@ static void shift_blocks(const double *z, double *out) {
 /* controllers/nmpc.py, NonlinearMPC._solve: Gauss-Newton SQP on the multiple-shooting QP;
    one iteration (real-time iteration) or up to max_iter with a line search. */
 
-/* F (and with A, B, F0 the Jacobians) at x_0, X[:-1], U, d_hat. */
+/* Stages [k0, k1) of the shooting map (wv_F_val / wv_F_jac are one stage's functions):
+   stage k maps x_k (x_0, then X[:-1]) and u_k under d_hat to F, and A, B, F0 with jac. */
+typedef struct {
+  const wievle_ctrl *c;
+  casadi_work *m;
+  int jac, k0, k1;
+  const double *xs, *u;
+  double *F, *A, *B, *F0;
+} stage_range;
+
+static void *eval_range(void *arg) {
+  const stage_range *r = (const stage_range *)arg;
+  casadi_work *m = r->m;
+  for (int k = r->k0; k < r->k1; ++k) {
+    m->arg[0] = r->xs + k * WV_NX; m->arg[1] = r->u + k * NU; m->arg[2] = r->c->d_hat;
+    m->res[0] = r->F + k * WV_NX;
+    if (r->jac) {
+      m->res[1] = r->A + k * WV_NX * WV_NX;
+      m->res[2] = r->B + k * WV_NX * NU;
+      m->res[3] = r->F0 + k * WV_NX;
+      wv_F_jac(m->arg, m->res, m->iw, m->w, 0);
+    } else {
+      wv_F_val(m->arg, m->res, m->iw, m->w, 0);
+    }
+  }
+  return NULL;
+}
+
+#if WV_STAGE_THREADS > 1
+/* A thread that evaluates the stage ranges it is handed, started once by wievle_ctrl_new
+   (the step neither allocates nor starts threads). After a fork() only the forking thread
+   exists in the child: the pool of a parent's controller is then stale (its generation is
+   not the process's), and the step evaluates every range itself. */
+struct stage_worker {
+  pthread_t thread;
+  pthread_mutex_t lock;
+  pthread_cond_t wake;
+  const stage_range *job;   /* the range to evaluate; NULL: none */
+  int busy, quit, started;
+};
+
+struct stage_pool {
+  int generation;           /* fork_generation when the threads were started */
+  struct stage_worker w[WV_STAGE_THREADS - 1];
+};
+
+static volatile int fork_generation = 0;
+static void count_fork(void) { ++fork_generation; }
+
+static void *worker_main(void *arg) {
+  struct stage_worker *w = (struct stage_worker *)arg;
+  pthread_mutex_lock(&w->lock);
+  for (;;) {
+    while (w->job == NULL && !w->quit) pthread_cond_wait(&w->wake, &w->lock);
+    if (w->quit) break;
+    const stage_range *job = w->job;
+    pthread_mutex_unlock(&w->lock);
+    eval_range((void *)job);
+    pthread_mutex_lock(&w->lock);
+    w->job = NULL;
+    w->busy = 0;
+    pthread_cond_broadcast(&w->wake);
+  }
+  pthread_mutex_unlock(&w->lock);
+  return NULL;
+}
+
+/* Starts the workers (NULL when out of memory); a worker that cannot start leaves its
+   ranges to the step. */
+static struct stage_pool *pool_start(void) {
+  static int atfork_set = 0;
+  if (!atfork_set) atfork_set = pthread_atfork(NULL, NULL, count_fork) == 0;
+  struct stage_pool *pool = (struct stage_pool *)calloc(1, sizeof *pool);
+  if (pool == NULL) return NULL;
+  pool->generation = fork_generation;
+  for (int t = 0; t < WV_STAGE_THREADS - 1; ++t) {
+    struct stage_worker *w = &pool->w[t];
+    pthread_mutex_init(&w->lock, NULL);
+    pthread_cond_init(&w->wake, NULL);
+    w->started = pthread_create(&w->thread, NULL, worker_main, w) == 0;
+  }
+  return pool;
+}
+
+static void pool_stop(struct stage_pool *pool) {
+  if (pool == NULL) return;
+  if (pool->generation == fork_generation)   /* a parent's threads are not ours to join */
+    for (int t = 0; t < WV_STAGE_THREADS - 1; ++t) {
+      struct stage_worker *w = &pool->w[t];
+      if (w->started) {
+        pthread_mutex_lock(&w->lock);
+        w->quit = 1;
+        pthread_cond_broadcast(&w->wake);
+        pthread_mutex_unlock(&w->lock);
+        pthread_join(w->thread, NULL);
+      }
+      pthread_mutex_destroy(&w->lock);
+      pthread_cond_destroy(&w->wake);
+    }
+  free(pool);
+}
+#endif
+
+/* F (and with A, B, F0 the Jacobians) at x_0, X[:-1], U, d_hat; the Jacobians' stages
+   are shared with the stage workers (a range without a running worker is evaluated
+   here: the results are the same either way). */
 static void eval_stages(wievle_ctrl *c, int jac, const double *x0, const double *z,
                         double *F, double *A, double *B, double *F0) {
-  static double xs[WV_N * WV_NX], ds[WV_N * 4];   /* the map takes d at every stage */
+  static double xs[WV_N * WV_NX];
   memcpy(xs, x0, sizeof(double) * WV_NX);
   memcpy(xs + WV_NX, z, sizeof(double) * (WV_N - 1) * WV_NX);
-  for (int k = 0; k < WV_N; ++k) memcpy(ds + 4 * k, c->d_hat, sizeof(double) * 4);
-  c->arg[0] = xs; c->arg[1] = z + U0; c->arg[2] = ds;
-  c->res[0] = F;
   double tic = now_ms();
-  if (jac) {
-    c->res[1] = A; c->res[2] = B; c->res[3] = F0;
-    wv_F_jac(c->arg, c->res, c->iw, c->w, 0);
-  } else {
-    wv_F_val(c->arg, c->res, c->iw, c->w, 0);
+  const int parts = jac ? WV_STAGE_THREADS : 1;
+  stage_range ranges[WV_STAGE_THREADS];
+  for (int t = 0; t < parts; ++t)
+    ranges[t] = (stage_range){c, &c->work[t], jac, t * WV_N / parts, (t + 1) * WV_N / parts,
+                              xs, z + U0, F, A, B, F0};
+#if WV_STAGE_THREADS > 1
+  int handed[WV_STAGE_THREADS] = {0};
+  const int live = c->workers->generation == fork_generation;
+  for (int t = 1; t < parts; ++t) {
+    struct stage_worker *w = &c->workers->w[t - 1];
+    if (!live || !w->started) continue;
+    pthread_mutex_lock(&w->lock);
+    w->job = &ranges[t];
+    w->busy = 1;
+    pthread_cond_broadcast(&w->wake);
+    pthread_mutex_unlock(&w->lock);
+    handed[t] = 1;
   }
+  eval_range(&ranges[0]);
+  for (int t = 1; t < parts; ++t) {
+    if (!handed[t]) { eval_range(&ranges[t]); continue; }
+    struct stage_worker *w = &c->workers->w[t - 1];
+    pthread_mutex_lock(&w->lock);
+    while (w->busy) pthread_cond_wait(&w->wake, &w->lock);
+    pthread_mutex_unlock(&w->lock);
+  }
+#else
+  eval_range(&ranges[0]);
+#endif
   c->model_ms += now_ms() - tic;
 }
 
@@ -465,7 +618,8 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
       ok = qp_solve(c, q, lo, hi, Ax, Px, z, NULL, z_new, y_new, &qp_iters);
       c->qp_iterations += qp_iters;
       if (ok)
-        for (int i = 0; i < U0; ++i) z_new[i] = clip(z_new[i], -wv_x_hi[i], wv_x_hi[i]);
+        for (int i = 0; i < U0; ++i)
+          z_new[i] = clip(z_new[i], -wv_x_hi[i % n], wv_x_hi[i % n]);
     }
     if (!ok) {
       c->has_cand = 0;
@@ -746,38 +900,47 @@ static void emit(wievle_ctrl *c, const double x_hat[12], double T[NU]) {
   memcpy(T, c->t_prev, sizeof(double) * NU);
 }
 
+static void work_need(casadi_int a, casadi_int r, casadi_int i, casadi_int w,
+                      casadi_int sz[4]) {
+  if (a > sz[0]) sz[0] = a;
+  if (r > sz[1]) sz[1] = r;
+  if (i > sz[2]) sz[2] = i;
+  if (w > sz[3]) sz[3] = w;
+}
+
+/* Work memory for the generated functions one caller runs: the step's own (the observer
+   too) or a stage thread's (the shooting map only). Returns 0 when out of memory. */
+static int work_alloc(casadi_work *m, int step) {
+  casadi_int sz[4] = {0, 0, 0, 0}, a, r, i, w;
+#if WV_OBSERVER
+  if (step) { wv_obs_work(&a, &r, &i, &w); work_need(a, r, i, w, sz); }
+#endif
+#if !WV_LINEAR
+  wv_F_jac_work(&a, &r, &i, &w);
+  work_need(a, r, i, w, sz);
+  wv_F_val_work(&a, &r, &i, &w);
+  work_need(a, r, i, w, sz);
+#endif
+  (void)step; (void)a; (void)r; (void)i; (void)w;
+  m->arg = (const double **)calloc((size_t)sz[0] + 1, sizeof(double *));
+  m->res = (double **)calloc((size_t)sz[1] + 1, sizeof(double *));
+  m->iw = (casadi_int *)calloc((size_t)sz[2] + 1, sizeof(casadi_int));
+  m->w = (double *)calloc((size_t)sz[3] + 1, sizeof(double));
+  return m->arg && m->res && m->iw && m->w;
+}
+
 wievle_ctrl *wievle_ctrl_new(void) {
   if (g_instances > 0) return NULL;
   wievle_ctrl *c = (wievle_ctrl *)calloc(1, sizeof(wievle_ctrl));
   if (c == NULL) return NULL;
-  casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
-  casadi_int a, r, i, w;
-#if WV_OBSERVER
-  wv_obs_work(&a, &r, &i, &w);
-  if (a > sz_arg) sz_arg = a;
-  if (r > sz_res) sz_res = r;
-  if (i > sz_iw) sz_iw = i;
-  if (w > sz_w) sz_w = w;
-#endif
-#if !WV_LINEAR
-  wv_F_jac_work(&a, &r, &i, &w);
-  if (a > sz_arg) sz_arg = a;
-  if (r > sz_res) sz_res = r;
-  if (i > sz_iw) sz_iw = i;
-  if (w > sz_w) sz_w = w;
-  wv_F_val_work(&a, &r, &i, &w);
-  if (a > sz_arg) sz_arg = a;
-  if (r > sz_res) sz_res = r;
-  if (i > sz_iw) sz_iw = i;
-  if (w > sz_w) sz_w = w;
-#endif
-  (void)a; (void)r; (void)i; (void)w;
-  c->arg = (const double **)calloc((size_t)sz_arg + 1, sizeof(double *));
-  c->res = (double **)calloc((size_t)sz_res + 1, sizeof(double *));
-  c->iw = (casadi_int *)calloc((size_t)sz_iw + 1, sizeof(casadi_int));
-  c->w = (double *)calloc((size_t)sz_w + 1, sizeof(double));
-  if (!c->arg || !c->res || !c->iw || !c->w) { wievle_ctrl_free(c); return NULL; }
   ++g_instances;
+  if (!work_alloc(&c->work[0], 1)) { wievle_ctrl_free(c); return NULL; }
+  for (int t = 1; t < WV_STAGE_THREADS; ++t)
+    if (!work_alloc(&c->work[t], 0)) { wievle_ctrl_free(c); return NULL; }
+#if !WV_LINEAR && WV_STAGE_THREADS > 1
+  c->workers = pool_start();
+  if (c->workers == NULL) { wievle_ctrl_free(c); return NULL; }
+#endif
   for (int j = 0; j < NU; ++j) c->health[j] = 1.0;
   memcpy(c->hover, wv_hover_nominal, sizeof c->hover);
   memcpy(c->t_prev, c->hover, sizeof c->t_prev);
@@ -795,11 +958,16 @@ wievle_ctrl *wievle_ctrl_new(void) {
 
 void wievle_ctrl_free(wievle_ctrl *c) {
   if (c == NULL) return;
-  if (c->arg && c->res && c->iw && c->w) --g_instances;
+  --g_instances;
 #if WV_LINEAR
   dense_free(c);
+#elif WV_STAGE_THREADS > 1
+  pool_stop(c->workers);
 #endif
-  free(c->arg); free(c->res); free(c->iw); free(c->w);
+  for (int t = 0; t < WV_STAGE_THREADS; ++t) {
+    casadi_work *m = &c->work[t];
+    free(m->arg); free(m->res); free(m->iw); free(m->w);
+  }
   free(c);
 }
 
