@@ -10,14 +10,20 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
-from controllers.linear_mpc import LinearMPC, hover_model, riccati_terminal
+from controllers.linear_mpc import (
+    REF_DEPTH_MARGIN_M,
+    LinearMPC,
+    hover_model,
+    riccati_terminal,
+)
 from controllers.mpc_config import load_mpc_config
 from controllers.nmpc import NonlinearMPC
-from controllers.prediction import shooting_map
+from controllers.nmpc_reference import ReferenceOCP
 from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment, Wall
 from models.params import load_params
 from models.trim import trim
+from studies.nlp_bench import governed_reference, model_state
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -131,9 +137,10 @@ def test_nmpc_rt_is_offset_free_against_a_current():
 # --------------------------------------------------------------------------- the NMPC's OCP
 
 def test_the_nmpc_plan_is_the_ipopt_solution_of_the_ocp_it_states():
-    """The optimal control problem of controllers/nmpc.py's docstring, written out here in
-    CasADi Opti (shooting map, thrust box, hard velocity bounds; position, yaw residual
-    2 sin(e/2), velocity, Riccati terminal and effort costs) and solved by IPOPT, against
+    """The optimal control problem of controllers/nmpc.py's docstring, written out in
+    CasADi Opti (controllers/nmpc_reference.py: shooting map, thrust box, hard velocity
+    bounds; position, yaw residual 2 sin(e/2), velocity, Riccati terminal and effort
+    costs) and solved by IPOPT, against
     the converged plan of the C step's Gauss-Newton SQP for a 90 deg yaw step at hover
     (open water: the soft depth rows stay inactive; observer off). A fixed point of the SQP
     is a KKT point of the NLP, so they must agree: measured 8e-6 N over the plan; with the
@@ -148,31 +155,39 @@ def test_the_nmpc_plan_is_the_ipopt_solution_of_the_ocp_it_states():
     ctrl.step(0.0, x0, ref)
     plan = ctrl.plan
 
-    N = cfg.horizon
-    F, _ = shooting_map(params, 4, cfg.dt_s, ctrl.substeps, 1)
-    weights = np.array([*cfg.q_position, cfg.q_yaw, *cfg.q_velocity])
-    P_terminal = riccati_terminal(params, cfg)
-    t, hover = params.thrusters, trim(params, 5.0).thrust
-    x4 = x0[list(DOF4_IN_DOF6)]
-    opti = ca.Opti()
-    X, U = opti.variable(8, N + 1), opti.variable(4, N)
-    opti.subject_to(X[:, 0] == x4)
-    cost = 0
-    for k in range(N):
-        opti.subject_to(X[:, k + 1] == F(X[:, k], U[:, k], ca.DM.zeros(4)))
-        opti.subject_to(opti.bounded(t.t_rev_n, U[:, k], t.t_fwd_n))
-        opti.subject_to(opti.bounded(-ctrl.nu_max, X[4:8, k + 1], ctrl.nu_max))
-        x = X[:, k + 1]
-        r = ca.vertcat(x[0:3] - ref[0:3], 2 * ca.sin((x[3] - ref[3]) / 2), x[4:8])
-        cost += cfg.r_effort * ca.sumsqr(U[:, k] - hover)
-        cost += ca.dot(weights, r**2) if k < N - 1 else ca.bilin(P_terminal, r, r)
-    opti.minimize(cost)
-    opti.set_initial(U, np.tile(hover, (N, 1)).T)
-    opti.set_initial(X, np.tile(x4, (N + 1, 1)).T)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12,
-                                                   "sb": "yes"})
-    ipopt_plan = np.asarray(opti.solve().value(U)).T
+    oracle = ReferenceOCP(params, cfg, tol=1e-12).solve(x0[list(DOF4_IN_DOF6)], ref)
+    assert oracle.status == "Solve_Succeeded"
+    ipopt_plan = oracle.plan
     np.testing.assert_allclose(plan, ipopt_plan, rtol=0.0, atol=2e-3)
+
+
+def test_the_nlp_bench_poses_the_ocp_the_c_step_solves_for_a_far_target():
+    """``wievle bench nlp`` compares nmpc's plans with IPOPT's solution of the OCP at the
+    reference the C step plans for (studies/nlp_bench.py, governed_reference): for a target
+    3 m ahead, 1 m ahead (position_cap_m). Solved to convergence (85 SQP iterations with
+    these tolerances), the C step's plan is IPOPT's for the governed target to 1e-4 N
+    (measured 6e-7 N), and 18 N away from IPOPT's for the raw target, so a missing cap is
+    seen. A target above the soft depth floor is placed REF_DEPTH_MARGIN_M below it."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-8, osqp_max_iter=200000,
+                  tol_thrust_n=1e-8, tol_state=1e-10, max_iter=100, disturbance_time_s=0.0)
+    ctrl = NonlinearMPC(params, cfg)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    target = np.array([3.0, 0.0, 5.0, 0.0])
+    ctrl.reset(x0)
+    ctrl.step(0.0, x0, target)
+    assert ctrl.last_status == "ok"
+    ref = governed_reference(x0, target, cfg, Environment())
+    np.testing.assert_allclose(ref, [cfg.position_cap_m, 0.0, 5.0, 0.0], atol=1e-12)
+    governed = ReferenceOCP(params, cfg, tol=1e-12).solve(model_state(x0, ref, ctrl.nu_max),
+                                                          ref)
+    raw = ReferenceOCP(params, cfg, tol=1e-12).solve(model_state(x0, target, ctrl.nu_max),
+                                                     target)
+    np.testing.assert_allclose(ctrl.plan, governed.plan, rtol=0.0, atol=1e-4)
+    assert np.abs(ctrl.plan - raw.plan).max() > 1.0
+    near_floor = np.r_[0.0, 0.0, 0.5, np.zeros(9)]
+    above = governed_reference(near_floor, np.array([0.0, 0.0, 0.1, 0.0]), cfg, Environment())
+    assert above[2] == pytest.approx(cfg.depth_min_m + REF_DEPTH_MARGIN_M)
 
 
 # --------------------------------------------------------------------------- the linear MPC's QP

@@ -13,6 +13,7 @@
                                              Monte Carlo
     wievle bench ekf [--runs N]              EKF predict/update time, Monte Carlo runs/min
     wievle bench mpc [--json FILE]           per-step MPC / LQR time and iterations
+    wievle bench nlp [--json FILE]           nmpc's plans against the OCP solved by IPOPT
     wievle bench reliability [--runs N] [--jobs N] [--json FILE]   reliability campaigns
     wievle all [--quick] [--out DIR]         the main job: every study, then results/index.md
 
@@ -118,6 +119,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return _cmd_bench_ekf(args)
     if args.what == "mpc":
         return _cmd_bench_mpc(args)
+    if args.what == "nlp":
+        from studies.nlp_bench import run as run_nlp
+
+        run_nlp(args.json)
+        return 0
     from studies.sim_bench import run
 
     run(args.runs, args.json)
@@ -238,8 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sim)
 
     p = sub.add_parser("bench", help="benchmarks that print timings")
-    p.add_argument("what", choices=["sim", "ekf", "mpc", "reliability"],
-                   help="what to benchmark (reliability: studies/reliability.py)")
+    p.add_argument("what", choices=["sim", "ekf", "mpc", "nlp", "reliability"],
+                   help="what to benchmark (reliability: studies/reliability.py; nlp: "
+                   "studies/nlp_bench.py)")
     p.add_argument("--runs", type=int, default=5, help="repetitions (default 5; "
                    "reliability: random scenarios, e.g. 1000)")
     p.add_argument("--jobs", type=_positive_int, help="reliability: local worker processes "
