@@ -48,9 +48,11 @@ class HorizonController:
     health : (4,) array
         Thruster health factors the bounds follow.
     last_status : str
-        "ok" (converged), "rt" (one real-time iteration), "maxiter" (full solve stopped at
-        the iteration limit; its plan is used), "fallback-shifted", "fallback-hover", and
-        after :meth:`overrun` "overrun-shifted" or "overrun-hover".
+        "ok" (converged), "rt" (one real-time iteration), "maxiter" (full solve stopped
+        before converging: at the iteration limit, at half the time budget, or on a QP
+        that failed after the first iteration; its iterate is the plan),
+        "fallback-shifted", "fallback-hover", and after :meth:`overrun`
+        "overrun-shifted" or "overrun-hover".
     status_counts : collections.Counter
         Statuses since :meth:`reset`.
     last_iterations : int

@@ -12,10 +12,13 @@ from controllers.linear_mpc import LinearMPC, StageQP
 from controllers.lqr import LQRController
 from controllers.mpc_config import MPC_DIR, load_mpc_config
 from controllers.nmpc import NonlinearMPC
+from controllers.nmpc_reference import ReferenceOCP
 from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
 from models.dynamics import DOF4_IN_DOF6
+from models.environment import Environment
 from models.params import load_params
 from models.trim import trim
+from studies.nlp_bench import governed_reference, model_state
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
@@ -438,6 +441,34 @@ def test_a_full_sqp_told_of_a_dead_thruster_at_rest_plans():
     plan = ctrl.plan
     assert np.all(plan <= t.t_fwd_n * health + tol) and np.all(plan >= t.t_rev_n * health - tol)
     assert thrust[0] > ctrl.hover_command[0] + 0.3 and thrust[3] == 0.0
+
+
+def test_a_qp_failing_after_the_first_sqp_iteration_leaves_the_iterate_as_the_plan():
+    """``nmpc`` with the tight QP settings docs/mpc.md gives for a converged solve
+    (osqp_eps 1e-6, osqp_max_iter 20000), at rest, told to climb 1 m and turn 172 deg: the
+    QP of the sixth SQP iteration runs into OSQP's iteration limit. That used to fail the
+    whole step, so it fell back to the hover trim; the iterate of the accepted iterations
+    is a plan ("maxiter"), inside the thrust box, and better than hovering: its cost in the
+    OCP, written out independently in controllers/nmpc_reference.py with the states rolled
+    out through the shooting map, is below the cost of holding the hover trim (measured
+    6.4e3 against 8.7e3)."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-6, osqp_max_iter=20000,
+                  disturbance_time_s=0.0)
+    ctrl = NonlinearMPC(params, cfg)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    target = np.array([0.0, 0.0, 4.0, 3.0])
+    ctrl.reset(x0)
+    ctrl.step(0.0, x0, target)
+    assert ctrl.last_status == "maxiter" and ctrl.last_iterations < cfg.max_iter
+    t, tol = params.thrusters, cfg.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
+    plan = ctrl.plan
+    assert np.all(plan <= t.t_fwd_n + tol) and np.all(plan >= t.t_rev_n - tol)
+    ref = governed_reference(x0, target, cfg, Environment())
+    x4 = model_state(x0, ref, ctrl.nu_max)
+    ocp = ReferenceOCP(params, cfg)
+    hover = np.tile(ctrl.hover_command, (cfg.horizon, 1))
+    assert ocp.plan_cost(x4, ref, plan) < ocp.plan_cost(x4, ref, hover)
 
 
 def test_a_dead_thruster_known_at_rest_still_gives_a_plan():

@@ -621,12 +621,16 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
         for (int i = 0; i < U0; ++i)
           z_new[i] = clip(z_new[i], -wv_x_hi[i % n], wv_x_hi[i % n]);
     }
-    if (!ok) {
+    if (!ok && (WV_REAL_TIME || it == 0)) {
       c->has_cand = 0;
       *iterations = iters;
       *status = WIEVLE_STATUS_OK;
       return 0;
     }
+    /* A later QP that fails (OSQP's iteration limit at a tight tolerance) ends the solve
+       where a spent iteration limit would: the iterate so far, inside the thrust box
+       (accepted line-search steps from a start inside it), is the plan ("maxiter"). */
+    if (!ok) break;
     memcpy(y, y_new, sizeof y);
     have_y = 1;
     if (WV_REAL_TIME) {   /* the full step, once */

@@ -45,7 +45,9 @@ void wievle_ctrl_free(wievle_ctrl *c);
 enum wievle_ctrl_status {
   WIEVLE_STATUS_OK = 0,            /* converged full solve */
   WIEVLE_STATUS_RT = 1,            /* one real-time iteration */
-  WIEVLE_STATUS_MAXITER = 2,       /* full solve stopped at its iteration limit */
+  WIEVLE_STATUS_MAXITER = 2,       /* full solve stopped unconverged: iteration limit,
+                                      half the time budget, or a QP failing after the
+                                      first iteration; its iterate is the plan */
   WIEVLE_STATUS_FALLBACK_SHIFTED = 3,
   WIEVLE_STATUS_FALLBACK_HOVER = 4,
   WIEVLE_STATUS_OVERRUN_SHIFTED = 5,
