@@ -106,55 +106,89 @@ def observer_us(params: object, dt: float, states: np.ndarray, thrust: np.ndarra
     return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95))}
 
 
-def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None = None
-        ) -> dict[str, object]:
-    """Run the bench, print its table and return (and optionally write) the figures."""
+def _variant_run(name: str, build: Callable[[], object], scenario: object
+                 ) -> tuple[dict[str, object], object]:
+    """One closed-loop run of a variant: its per-step figures and the run's result."""
+    log = StepLog(build())
+    result = simulate(scenario, log)
+    ms = result.controller_time_s * 1e3
+    counts = dict(getattr(log.inner, "status_counts", {}))
+    steps = max(1, sum(counts.values()))
+    in_c = name != "lqr"
+    row = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+           "max_ms": float(ms.max()),
+           "inside_c_median_ms": float(np.nanmedian(log.inside_ms)) if in_c else None,
+           "model_median_ms": float(np.nanmedian(log.model_ms)) if in_c else None,
+           "qp_median_ms": float(np.nanmedian(log.qp_ms)) if in_c else None,
+           "iterations_median": float(np.median(log.iterations)),
+           "maxiter_fraction": counts.get("maxiter", 0) / steps, "statuses": counts}
+    return row, result
+
+
+def _combined(rows: list[dict[str, object]]) -> dict[str, object]:
+    """The runs of a variant as one row: the median over the runs of each figure (the
+    statuses of the first run), with the per-run medians and p95s alongside."""
+    row = dict(rows[0])
+    for key, value in rows[0].items():
+        if isinstance(value, float):
+            row[key] = float(np.median([r[key] for r in rows]))
+    row["median_ms_runs"] = [r["median_ms"] for r in rows]
+    row["p95_ms_runs"] = [r["p95_ms"] for r in rows]
+    return row
+
+
+def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None = None,
+        runs: int = 1) -> dict[str, object]:
+    """Run the bench (``runs`` closed-loop runs per variant, taken in turn so that the
+    machine's load moves them alike), print its table and return (and optionally write)
+    the figures."""
     config = bench_config(osqp_eps)
     scenario = load_scenario(SCENARIO)
     print(f"bench mpc: '{scenario.name}' ({scenario.duration:.0f} s), horizon {config.horizon}"
           f" steps, dt {config.dt_s} s (lqr at {scenario.controller_hz:.0f} Hz), "
-          f"OSQP tolerance {config.osqp_eps:g}")
-    print(f"  {'variant':12s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s} {'in C ms':>8s} "
-          f"{'iter':>5s} {'maxiter':>8s} {'cold s':>7s} {'warm s':>7s}  statuses")
+          f"OSQP tolerance {config.osqp_eps:g}, {runs} run(s) per variant")
     report: dict[str, object] = {"scenario": scenario.name, "horizon": config.horizon,
-                                 "dt": config.dt_s, "osqp_eps": config.osqp_eps}
-    mpc_run = None
+                                 "dt": config.dt_s, "osqp_eps": config.osqp_eps, "runs": runs}
+    variants = builders(config)
+    construction: dict[str, tuple[float, float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, build in builders(config).items():
+        for name in variants:
             cache = Path(tmp) / name
-            cold_s = construction_s(name, cache, osqp_eps) if cold else math.nan
-            warm_s = construction_s(name, cache, osqp_eps) if cold else math.nan
-            log = StepLog(build())
-            result = simulate(scenario, log)
+            construction[name] = ((construction_s(name, cache, osqp_eps),
+                                   construction_s(name, cache, osqp_eps)) if cold
+                                  else (math.nan, math.nan))
+    rows: dict[str, list[dict[str, object]]] = {name: [] for name in variants}
+    mpc_run = None
+    for _ in range(runs):
+        for name, build in variants.items():
+            row, result = _variant_run(name, build, scenario)
+            rows[name].append(row)
             if name == "nmpc-rt":
                 mpc_run = result
-            ms = result.controller_time_s * 1e3
-            counts = dict(getattr(log.inner, "status_counts", {}))
-            steps = max(1, sum(counts.values()))
-            row = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-                   "max_ms": float(ms.max()),
-                   "inside_c_median_ms": float(np.nanmedian(log.inside_ms))
-                   if name != "lqr" else None,
-                   "model_median_ms": float(np.nanmedian(log.model_ms))
-                   if name != "lqr" else None,
-                   "qp_median_ms": float(np.nanmedian(log.qp_ms)) if name != "lqr" else None,
-                   "iterations_median": float(np.median(log.iterations)),
-                   "maxiter_fraction": counts.get("maxiter", 0) / steps,
-                   "construct_cold_s": cold_s, "construct_warm_s": warm_s,
-                   "statuses": counts}
-            report[name] = row
-            inside = "-" if row["inside_c_median_ms"] is None else \
-                f"{row['inside_c_median_ms']:.3f}"
-            split = "" if row["model_median_ms"] is None else \
-                f" (model {row['model_median_ms']:.3f}, QP {row['qp_median_ms']:.3f})"
-            print(f"  {name:12s} {row['median_ms']:9.3f} {row['p95_ms']:7.3f} "
-                  f"{row['max_ms']:7.2f} {inside:>8s} {row['iterations_median']:5.0f} "
-                  f"{row['maxiter_fraction']:8.1%} {cold_s:7.1f} {warm_s:7.2f}  {counts}{split}")
+    print(f"  {'variant':12s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s} {'in C ms':>8s} "
+          f"{'iter':>5s} {'maxiter':>8s} {'cold s':>7s} {'warm s':>7s}  statuses")
+    for name in variants:
+        row = _combined(rows[name])
+        row["construct_cold_s"], row["construct_warm_s"] = construction[name]
+        report[name] = row
+        inside = "-" if row["inside_c_median_ms"] is None else \
+            f"{row['inside_c_median_ms']:.3f}"
+        split = "" if row["model_median_ms"] is None else \
+            f" (model {row['model_median_ms']:.3f}, QP {row['qp_median_ms']:.3f})"
+        spread = "" if runs == 1 else \
+            (f"; medians of the runs {min(row['median_ms_runs']):.3f}-"
+             f"{max(row['median_ms_runs']):.3f}, p95 {min(row['p95_ms_runs']):.3f}-"
+             f"{max(row['p95_ms_runs']):.3f}")
+        print(f"  {name:12s} {row['median_ms']:9.3f} {row['p95_ms']:7.3f} "
+              f"{row['max_ms']:7.2f} {inside:>8s} {row['iterations_median']:5.0f} "
+              f"{row['maxiter_fraction']:8.1%} {row['construct_cold_s']:7.1f} "
+              f"{row['construct_warm_s']:7.2f}  {row['statuses']}{split}{spread}")
     print("  in C: the step inside the compiled code (model: shooting map, Jacobians and "
           "observer; QP: OSQP with its updates (nmpc*), the condensed QP's data and DAQP "
           "(mpc-linear); medians); iterations: SQP (nmpc*), DAQP active-set "
           "(mpc-linear), none (lqr); maxiter: share of steps at the SQP iteration limit; "
-          "cold/warm: construction in a fresh process with an empty / the filled compile cache")
+          "cold/warm: construction in a fresh process with an empty / the filled compile "
+          "cache; with several runs, every figure is the median over the runs")
     every = max(1, round(config.dt_s * scenario.controller_hz))   # log rate -> MPC rate
     assert mpc_run is not None
     report["observer"] = observer_us(scenario.vehicle_params(), config.dt_s,

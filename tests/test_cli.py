@@ -111,6 +111,28 @@ def test_bench_mpc_rejects_a_bad_osqp_tolerance(value, capsys):
     assert "--osqp-eps" in err and "positive" in err
 
 
+def test_bench_mpc_json_has_every_variants_figures_over_its_runs(tmp_path, capsys):
+    """``wievle bench mpc --runs 2 --json F`` (no construction timings): per variant the
+    issue's fields, each figure the median over the two runs, and the share of steps at the
+    SQP limit the one the status counts give (each of pose-fig35's 600 MPC steps has one
+    status; nmpc stops at its limit on part of the saturated approach). No time is
+    asserted, only that there are two of each."""
+    path = tmp_path / "bench.json"
+    assert main(["bench", "mpc", "--runs", "2", "--no-cold", "--json", str(path)]) == 0
+    report = json.loads(path.read_text())
+    assert report["runs"] == 2
+    for name in ("nmpc", "nmpc-rt", "nmpc-6dof-rt", "mpc-linear", "lqr"):
+        row = report[name]
+        assert {"maxiter_fraction", "construct_cold_s", "construct_warm_s"} <= set(row)
+        assert len(row["median_ms_runs"]) == 2 and len(row["p95_ms_runs"]) == 2
+        assert row["median_ms"] == pytest.approx(sum(row["median_ms_runs"]) / 2)
+        counts = row["statuses"]
+        assert row["maxiter_fraction"] == counts.get("maxiter", 0) / sum(counts.values())
+    assert sum(report["nmpc"]["statuses"].values()) == 600
+    assert 0.0 < report["nmpc"]["maxiter_fraction"] < 1.0
+    assert report["nmpc-rt"]["statuses"] == {"rt": 600}
+
+
 def test_study_control_rejects_an_unknown_preset_before_simulating(tmp_path, capsys):
     assert main(["study", "control", "--preset", "no-such", "--out", str(tmp_path)]) == 2
     assert "no-such" in capsys.readouterr().err

@@ -12,7 +12,7 @@
                                              PID vs MPC: nominal cases and the off-nominal
                                              Monte Carlo
     wievle bench ekf [--runs N]              EKF predict/update time, Monte Carlo runs/min
-    wievle bench mpc [--json FILE]           per-step MPC / LQR time and iterations
+    wievle bench mpc [--runs N] [--json FILE]   per-step MPC / LQR time and iterations
     wievle bench nlp [--json FILE]           nmpc's plans against the OCP solved by IPOPT
     wievle bench reliability [--runs N] [--jobs N] [--json FILE]   reliability campaigns
     wievle all [--quick] [--out DIR]         the main job: every study, then results/index.md
@@ -180,7 +180,7 @@ def _cmd_bench_ekf(args: argparse.Namespace) -> int:
 def _cmd_bench_mpc(args: argparse.Namespace) -> int:
     from studies.mpc_bench import run
 
-    run(args.osqp_eps, cold=not args.no_cold, json_path=args.json)
+    run(args.osqp_eps, cold=not args.no_cold, json_path=args.json, runs=args.runs)
     return 0
 
 
@@ -247,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=["sim", "ekf", "mpc", "nlp", "reliability"],
                    help="what to benchmark (reliability: studies/reliability.py; nlp: "
                    "studies/nlp_bench.py)")
-    p.add_argument("--runs", type=int, default=5, help="repetitions (default 5; "
-                   "reliability: random scenarios, e.g. 1000)")
+    p.add_argument("--runs", type=int, default=5, help="repetitions (default 5; mpc: "
+                   "closed-loop runs per variant; reliability: random scenarios, e.g. 1000)")
     p.add_argument("--jobs", type=_positive_int, help="reliability: local worker processes "
                    "(default: all cores)")
     p.add_argument("--json", help="also write the figures to this JSON file")
