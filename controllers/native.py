@@ -49,11 +49,14 @@ import scipy.sparse as sp
 from models.codegen import cache_dir
 from models.compile_cache import mark_used
 
-#: -O2 for the step and OSQP; the CasADi maps at -O1 (:data:`models.codegen.CFLAGS`): on
-#: the sub-step loop of the shooting map -O2 and -O3 were within the run-to-run spread
+#: -O3 for the step and OSQP: its QPs took 0.211-0.223 ms in nmpc-rt against 0.231-0.243 at
+#: -O2 (`wievle bench mpc --runs 3`, alternating, session 8), with bit-identical thrusts on
+#: every built-in MPC scenario (-std=c99 keeps GCC from contracting into FMAs, and nothing
+#: reassociates without -ffast-math). The CasADi maps at -O1 (:data:`models.codegen.CFLAGS`):
+#: on the sub-step loop of the shooting map -O2 and -O3 were within the run-to-run spread
 #: (4-DOF 0.23 / 0.24 / 0.23 ms, 6-DOF 1.54 / 1.46 / 1.47 ms per 20 stages).
 #: No -ffast-math, no -march: the export must compute what the simulation computed.
-CFLAGS = ("-O2", "-fPIC", "-std=c99", "-pthread")
+CFLAGS = ("-O3", "-fPIC", "-std=c99", "-pthread")
 MODEL_CFLAGS = ("-O1", "-fPIC", "-std=c99")
 OSQP_PREFIX = "wv_"
 GLUE_FILES = ("wievle_ctrl.c", "wievle_ctrl.h")
