@@ -51,8 +51,10 @@ same NLP (~110 ms warm). Each iteration of the loop (C, ``solve`` in
    up to four times: full Gauss-Newton steps oscillate when a far target saturates the
    thrusters (the drag's slope 2 k |v| changes a lot between iterates).
 
-``nmpc`` iterates until the step is below ``tol_thrust_n`` / ``tol_state``, ``max_iter``
-or half the time budget, from the warm start projected onto the thrust box (a health change
+``nmpc`` iterates until the step is below ``tol_thrust_n`` / ``tol_state``, ``max_iter``,
+half the time budget, or a QP after the first that runs into OSQP's iteration limit (the
+iterate so far is then the plan, as at ``max_iter``), from the warm start projected onto
+the thrust box (a health change
 moves the box; a line-search step from outside it would leave plans outside it);
 ``nmpc-rt`` does one iteration per control step from the shifted previous solution: the
 real-time iteration of Diehl, Bock & Schloeder (2005), which contracts along the closed loop

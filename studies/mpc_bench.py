@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -126,12 +127,19 @@ def _variant_run(name: str, build: Callable[[], object], scenario: object
 
 
 def _combined(rows: list[dict[str, object]]) -> dict[str, object]:
-    """The runs of a variant as one row: the median over the runs of each figure (the
-    statuses of the first run), with the per-run medians and p95s alongside."""
+    """The runs of a variant as one row: the median over the runs of each timing (so
+    ``max_ms`` is the median of the runs' maxima) and of the iterations, the statuses summed
+    over the runs and ``maxiter_fraction`` from those sums, with the per-run medians and
+    p95s alongside."""
     row = dict(rows[0])
     for key, value in rows[0].items():
         if isinstance(value, float):
             row[key] = float(np.median([r[key] for r in rows]))
+    counts: Counter[str] = Counter()
+    for r in rows:
+        counts.update(r["statuses"])
+    row["statuses"] = dict(counts)
+    row["maxiter_fraction"] = counts.get("maxiter", 0) / max(1, sum(counts.values()))
     row["median_ms_runs"] = [r["median_ms"] for r in rows]
     row["p95_ms_runs"] = [r["p95_ms"] for r in rows]
     return row
@@ -188,7 +196,8 @@ def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None 
           "(mpc-linear); medians); iterations: SQP (nmpc*), DAQP active-set "
           "(mpc-linear), none (lqr); maxiter: share of steps at the SQP iteration limit; "
           "cold/warm: construction in a fresh process with an empty / the filled compile "
-          "cache; with several runs, every figure is the median over the runs")
+          "cache; with several runs, every timing is the median over the runs (max: of the "
+          "runs' maxima) and the statuses are summed over them")
     every = max(1, round(config.dt_s * scenario.controller_hz))   # log rate -> MPC rate
     assert mpc_run is not None
     report["observer"] = observer_us(scenario.vehicle_params(), config.dt_s,

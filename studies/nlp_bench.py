@@ -1,14 +1,15 @@
-"""``wievle bench nlp``: nmpc's plans against the converged OCP, and what converging costs.
+"""``wievle bench nlp``: nmpc's plans against the best OCP solution found, and its cost.
 
 ``nmpc`` (observer off) flies ``pose-fig35`` in the closed-loop harness. At every control
-step the same OCP (same state, the same governed reference) is also solved to IPOPT's
-tolerance by :class:`controllers.nmpc_reference.ReferenceOCP`, warm-started from its own
-previous solution. Per step this records nmpc's status and SQP iterations, IPOPT's
-iterations, and the difference between the two first thrusts and the two plans [N].
-The figures show what a step that stops at ``max_iter`` costs in plan quality, and how
-many Newton-type iterations a method with an exact Hessian and a globalised line search
-needs on this NLP (docs/mpc.md, "Why nmpc stops at max_iter"). Timings are medians with
-p95 and max; nothing here is asserted in tests.
+step the same OCP (the same state and governed reference) is also solved by
+:class:`controllers.nmpc_reference.ReferenceOCP` with IPOPT, cold from hover and warm from
+its previous best solution, keeping the lower cost (the OCP is not convex: the best local
+minimum found). Per step this records nmpc's status and SQP iterations, IPOPT's iterations
+of both solves, and how far nmpc's first thrust, plan [N] and cost are from that
+solution. The figures show what a step stopped at ``max_iter`` gives up, and how many
+iterations a globalised exact-Hessian method needs on this NLP warm-started along the loop
+(docs/mpc.md, "What the iterations stall on"). Timings are medians with p95 and
+max; the bench's figures are not asserted in tests.
 """
 
 from __future__ import annotations
@@ -21,42 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.linear_mpc import REF_DEPTH_MARGIN_M
-from controllers.mpc_config import MPCConfig, load_mpc_config
+from controllers.mpc_config import load_mpc_config
 from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP
-from models.dynamics import DOF4_IN_DOF6
+from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
 from models.environment import Environment
 from wievle_ocp.results import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
 SCENARIO = "pose-fig35"
-
-
-def governed_reference(x: np.ndarray, reference: np.ndarray, config: MPCConfig,
-                       env: Environment) -> np.ndarray:
-    """The reference the C step plans for (``wievle_ctrl.c``, ``wievle_ctrl_step``): a
-    target farther than ``position_cap_m`` brought within it along the line to it, its
-    depth inside the allowed depths by REF_DEPTH_MARGIN_M, the yaw unchanged."""
-    ref = np.array(reference, dtype=float)
-    offset = ref[0:3] - x[0:3]
-    dist = float(np.linalg.norm(offset))
-    if dist > config.position_cap_m:
-        ref[0:3] = x[0:3] + offset * (config.position_cap_m / dist)
-    depth_min = max(env.depth_min_m, config.depth_min_m)
-    ref[2] = min(max(ref[2], depth_min + REF_DEPTH_MARGIN_M),
-                 env.depth_max_m - REF_DEPTH_MARGIN_M)
-    return ref
-
-
-def model_state(x: np.ndarray, ref: np.ndarray, nu_max: np.ndarray) -> np.ndarray:
-    """The C step's 4-DOF model state of the 6-DOF state x: yaw within pi of the reference's,
-    velocities clipped into the prediction's bounds."""
-    x4 = np.array(x[list(DOF4_IN_DOF6)], dtype=float)
-    x4[3] = ref[3] + math.remainder(x4[3] - ref[3], 2.0 * math.pi)
-    x4[4:8] = np.clip(x4[4:8], -nu_max, nu_max)
-    return x4
+#: The statuses whose plan starts at this step (after a fallback it is a shifted old one).
+_PLANNED = ("ok", "maxiter")
 
 
 class OracleLog:
@@ -76,23 +52,25 @@ class OracleLog:
         ref = governed_reference(x_hat, reference, self.inner.config, self.env)
         x4 = model_state(x_hat, ref, self.inner.nu_max)
         best = self.oracle.solve(x4, ref)
-        plan = self.inner.plan
+        plan = self.inner.plan if self.inner.last_status in _PLANNED else None
         self.rows.append({
             "status": self.inner.last_status, "sqp_iterations": self.inner.last_iterations,
-            "ipopt_iterations": best.iterations, "ipopt_status": best.status,
-            "ipopt_ms": best.solve_s * 1e3,
-            "first_thrust_diff_n": float(np.abs(plan[0] - best.plan[0]).max())
-            if plan is not None else math.nan,
-            "plan_diff_n": float(np.abs(plan - best.plan).max())
-            if plan is not None else math.nan,
-            "cost": best.cost,
-            "cost_excess": self.oracle.plan_cost(x4, ref, plan) - best.cost
-            if plan is not None else math.nan})
+            "ipopt_status": best.status, "from_warm": best.from_warm,
+            "ipopt_iterations_warm": best.iterations_warm,
+            "ipopt_iterations_cold": best.iterations_cold, "cost": best.cost,
+            "first_thrust_diff_n": math.nan if plan is None else
+            float(np.abs(plan[0] - best.plan[0]).max()),
+            "plan_diff_n": math.nan if plan is None else float(np.abs(plan - best.plan).max()),
+            "cost_excess": math.nan if plan is None else
+            self.oracle.plan_cost(x4, ref, plan) - best.cost})
         return cmd
 
 
 def _spread(values: list[float]) -> dict[str, float]:
     v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": math.nan, "p95": math.nan, "max": math.nan}
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
             "max": float(v.max())}
 
@@ -103,44 +81,50 @@ def run(json_path: str | None = None) -> dict[str, object]:
     params, env = scenario.vehicle_params(), scenario.environment
     config = replace(load_mpc_config(params.name), disturbance_time_s=0.0)
     log = OracleLog(NonlinearMPC(params, config, env), ReferenceOCP(params, config), env)
-    print(f"bench nlp: nmpc (observer off) on '{scenario.name}' ({scenario.duration:.0f} s), "
-          f"each step's OCP also solved by IPOPT (tol 1e-8, warm-started)")
+    print(f"bench nlp: nmpc (observer off) on '{scenario.name}' ({scenario.duration:.0f} s); "
+          f"each step's OCP also solved by IPOPT (tol 1e-8), cold and warm, the lower cost "
+          f"kept")
     simulate(scenario, log)
     rows = log.rows
     failed = sum(r["ipopt_status"] != "Solve_Succeeded" for r in rows)
+    warm = [r["ipopt_iterations_warm"] for r in rows[1:]]
     report: dict[str, object] = {
         "scenario": scenario.name, "steps": len(rows), "ipopt_failed": failed,
-        "ipopt_iterations": _spread([r["ipopt_iterations"] for r in rows]),
-        "ipopt_ms": _spread([r["ipopt_ms"] for r in rows])}
+        "best_from_warm": int(sum(bool(r["from_warm"]) for r in rows)),
+        "ipopt_iterations_warm": _spread(warm),
+        "ipopt_iterations_cold": _spread([r["ipopt_iterations_cold"] for r in rows])}
+    w, c = report["ipopt_iterations_warm"], report["ipopt_iterations_cold"]
+    print(f"  IPOPT iterations, warm: median {w['median']:.0f}, p95 {w['p95']:.0f}, max "
+          f"{w['max']:.0f}; cold: median {c['median']:.0f}, p95 {c['p95']:.0f}, max "
+          f"{c['max']:.0f}; the warm solve was the better on {report['best_from_warm']} of "
+          f"{len(rows)} steps; {failed} steps without a converged solve")
     by_status: dict[str, list[dict[str, object]]] = defaultdict(list)
     for r in rows:
         by_status[str(r["status"])].append(r)
-    print(f"  IPOPT: iterations median {report['ipopt_iterations']['median']:.0f}, p95 "
-          f"{report['ipopt_iterations']['p95']:.0f}, max {report['ipopt_iterations']['max']:.0f}"
-          f"; {report['ipopt_ms']['median']:.0f} ms median per solve; {failed} of "
-          f"{len(rows)} not converged")
-    print(f"  {'nmpc status':12s} {'steps':>6s} {'SQP it':>7s} {'IPOPT it':>9s}   "
+    print(f"  {'nmpc status':12s} {'steps':>6s} {'SQP it':>7s} {'IPOPT warm it':>14s}   "
           f"{'|T0 - T0*| [N] med/p95/max':>27s}   {'plan max|T - T*| [N] med/p95/max':>32s}   "
           f"{'J*':>8s} {'J - J* med/p95/max':>24s}")
     for status, group in sorted(by_status.items()):
         first = _spread([r["first_thrust_diff_n"] for r in group])
         whole = _spread([r["plan_diff_n"] for r in group])
         excess = _spread([r["cost_excess"] for r in group])
+        warm_it = _spread([r["ipopt_iterations_warm"] for r in group if r is not rows[0]])
         optimum = float(np.median([r["cost"] for r in group]))
         report[status] = {"steps": len(group),
                           "sqp_iterations_median": float(np.median(
                               [r["sqp_iterations"] for r in group])),
-                          "ipopt_iterations": _spread([r["ipopt_iterations"] for r in group]),
+                          "ipopt_iterations_warm": warm_it,
                           "first_thrust_diff_n": first, "plan_diff_n": whole,
                           "cost_excess": excess, "cost_median": optimum}
         print(f"  {status:12s} {len(group):6d} {report[status]['sqp_iterations_median']:7.0f} "
-              f"{report[status]['ipopt_iterations']['median']:9.0f}   "
+              f"{warm_it['median']:8.0f} ({warm_it['p95']:.0f})   "
               f"{first['median']:9.3f} {first['p95']:7.3f} {first['max']:7.3f}    "
               f"{whole['median']:10.3f} {whole['p95']:9.3f} {whole['max']:9.3f}    "
               f"{optimum:8.3g} {excess['median']:8.3g} {excess['p95']:7.3g} {excess['max']:7.3g}")
-    print("  T0 - T0*: nmpc's first thrust minus the converged one (max over the thrusters); "
-          "plan: the same over the whole plan; J*: the optimum's cost (median); J - J*: the "
-          "OCP's cost of nmpc's plan (states rolled out) above it")
+    print("  T0 - T0*: nmpc's first thrust minus the best solution's (max over the thrusters; "
+          "steps that planned); plan: the same over the whole plan; J*: the best solution's "
+          "cost (median); J - J*: the OCP's cost of nmpc's plan (states rolled out) above "
+          "it; IPOPT warm it: median (p95)")
     if json_path:
         atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
     return report

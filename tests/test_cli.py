@@ -113,10 +113,10 @@ def test_bench_mpc_rejects_a_bad_osqp_tolerance(value, capsys):
 
 def test_bench_mpc_json_has_every_variants_figures_over_its_runs(tmp_path, capsys):
     """``wievle bench mpc --runs 2 --json F`` (no construction timings): per variant the
-    issue's fields, each figure the median over the two runs, and the share of steps at the
-    SQP limit the one the status counts give (each of pose-fig35's 600 MPC steps has one
-    status; nmpc stops at its limit on part of the saturated approach). No time is
-    asserted, only that there are two of each."""
+    issue's fields, each timing the median over the two runs, the statuses summed over
+    them (each of pose-fig35's 600 MPC steps has one per run) and the share of steps at the
+    SQP limit the one those counts give (nmpc stops at its limit on part of the saturated
+    approach). No time is asserted, only that there are two of each."""
     path = tmp_path / "bench.json"
     assert main(["bench", "mpc", "--runs", "2", "--no-cold", "--json", str(path)]) == 0
     report = json.loads(path.read_text())
@@ -128,9 +128,9 @@ def test_bench_mpc_json_has_every_variants_figures_over_its_runs(tmp_path, capsy
         assert row["median_ms"] == pytest.approx(sum(row["median_ms_runs"]) / 2)
         counts = row["statuses"]
         assert row["maxiter_fraction"] == counts.get("maxiter", 0) / sum(counts.values())
-    assert sum(report["nmpc"]["statuses"].values()) == 600
+    assert sum(report["nmpc"]["statuses"].values()) == 2 * 600
     assert 0.0 < report["nmpc"]["maxiter_fraction"] < 1.0
-    assert report["nmpc-rt"]["statuses"] == {"rt": 600}
+    assert report["nmpc-rt"]["statuses"] == {"rt": 2 * 600}
 
 
 def test_study_control_rejects_an_unknown_preset_before_simulating(tmp_path, capsys):

@@ -12,13 +12,12 @@ from controllers.linear_mpc import LinearMPC, StageQP
 from controllers.lqr import LQRController
 from controllers.mpc_config import MPC_DIR, load_mpc_config
 from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP
+from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
 from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
 from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment
 from models.params import load_params
 from models.trim import trim
-from studies.nlp_bench import governed_reference, model_state
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
@@ -444,31 +443,60 @@ def test_a_full_sqp_told_of_a_dead_thruster_at_rest_plans():
 
 
 def test_a_qp_failing_after_the_first_sqp_iteration_leaves_the_iterate_as_the_plan():
-    """``nmpc`` with the tight QP settings docs/mpc.md gives for a converged solve
-    (osqp_eps 1e-6, osqp_max_iter 20000), at rest, told to climb 1 m and turn 172 deg: the
-    QP of the sixth SQP iteration runs into OSQP's iteration limit. That used to fail the
-    whole step, so it fell back to the hover trim; the iterate of the accepted iterations
-    is a plan ("maxiter"), inside the thrust box, and better than hovering: its cost in the
-    OCP, written out independently in controllers/nmpc_reference.py with the states rolled
-    out through the shooting map, is below the cost of holding the hover trim (measured
-    6.4e3 against 8.7e3)."""
+    """``nmpc`` with tight QP settings (osqp_eps 1e-6, osqp_max_iter 20000), at rest, told
+    to climb 1 m and turn 172 deg: the QP of the fifth SQP iteration runs into OSQP's
+    iteration limit. That used to fail the whole step, so it fell back to the hover trim.
+    The solve now ends where a limit of four SQP iterations ends it: status "maxiter" and
+    the same plan (to 1e-12 N; with the time budget off nothing else differs), inside the
+    thrust box. That iterate is better than hovering: its cost in the OCP written out in
+    controllers/nmpc_reference.py, states rolled out, is below that of holding the hover
+    trim (measured 6.4e3 against 8.7e3; IPOPT's minimum is 1.1e3)."""
     params = load_params("thesis")
     cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-6, osqp_max_iter=20000,
                   disturbance_time_s=0.0)
-    ctrl = NonlinearMPC(params, cfg)
     x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
     target = np.array([0.0, 0.0, 4.0, 3.0])
-    ctrl.reset(x0)
-    ctrl.step(0.0, x0, target)
-    assert ctrl.last_status == "maxiter" and ctrl.last_iterations < cfg.max_iter
+    plans, qp_iterations = {}, {}
+    for max_iter in (cfg.max_iter, 4):
+        ctrl = NonlinearMPC(params, replace(cfg, max_iter=max_iter))
+        ctrl.reset(x0)
+        ctrl.step(0.0, x0, target)
+        assert ctrl.last_status == "maxiter"
+        plans[max_iter], qp_iterations[max_iter] = ctrl.plan, ctrl.last_qp_iterations
+    # the fifth QP: OSQP's whole iteration limit
+    assert qp_iterations[cfg.max_iter] - qp_iterations[4] == cfg.osqp_max_iter
+    np.testing.assert_allclose(plans[cfg.max_iter], plans[4], rtol=0.0, atol=1e-12)
+    plan = plans[cfg.max_iter]
     t, tol = params.thrusters, cfg.osqp_eps * (1.0 + params.thrusters.t_fwd_n)
-    plan = ctrl.plan
     assert np.all(plan <= t.t_fwd_n + tol) and np.all(plan >= t.t_rev_n - tol)
     ref = governed_reference(x0, target, cfg, Environment())
-    x4 = model_state(x0, ref, ctrl.nu_max)
+    x4 = model_state(x0, ref, NonlinearMPC(params, cfg).nu_max)
     ocp = ReferenceOCP(params, cfg)
-    hover = np.tile(ctrl.hover_command, (cfg.horizon, 1))
+    hover = np.tile(NonlinearMPC(params, cfg).hover_command, (cfg.horizon, 1))
     assert ocp.plan_cost(x4, ref, plan) < ocp.plan_cost(x4, ref, hover)
+
+
+def test_a_reset_controller_plans_what_it_planned_before_a_run_with_long_qps():
+    """OSQP's memory is static and outlives a run; its adaptive rho changes once a QP runs
+    past adaptive_rho_interval (50) ADMM iterations, as the first steps of an SQP allowed
+    100 iterations do. The same first step (at rest moving at 3.5 m/s, target 3 m ahead)
+    planned before and after such a run, with a reset in between, must agree: measured
+    5e-10 N; when the reset left rho where the run put it, 7 N apart."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), tol_thrust_n=1e-8, tol_state=1e-10,
+                  max_iter=100, disturbance_time_s=0.0)
+    ctrl = NonlinearMPC(params, cfg)
+    fast = np.r_[0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 3.5, np.zeros(5)]
+    target = np.array([3.0, 0.0, 5.0, 0.0])
+    ctrl.reset(fast)
+    ctrl.step(0.0, fast, target)
+    before = ctrl.plan
+    rest = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    ctrl.reset(rest)
+    ctrl.step(0.0, rest, target)
+    ctrl.reset(fast)
+    ctrl.step(0.0, fast, target)
+    np.testing.assert_allclose(ctrl.plan, before, rtol=0.0, atol=1e-6)
 
 
 def test_a_dead_thruster_known_at_rest_still_gives_a_plan():

@@ -18,12 +18,11 @@ from controllers.linear_mpc import (
 )
 from controllers.mpc_config import load_mpc_config
 from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP
+from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
 from models.dynamics import DOF4_IN_DOF6
 from models.environment import Environment, Wall
 from models.params import load_params
 from models.trim import trim
-from studies.nlp_bench import governed_reference, model_state
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -161,13 +160,16 @@ def test_the_nmpc_plan_is_the_ipopt_solution_of_the_ocp_it_states():
     np.testing.assert_allclose(plan, ipopt_plan, rtol=0.0, atol=2e-3)
 
 
-def test_the_nlp_bench_poses_the_ocp_the_c_step_solves_for_a_far_target():
+def test_the_reference_ocp_poses_the_problem_the_c_step_solves_for_a_far_target():
     """``wievle bench nlp`` compares nmpc's plans with IPOPT's solution of the OCP at the
-    reference the C step plans for (studies/nlp_bench.py, governed_reference): for a target
-    3 m ahead, 1 m ahead (position_cap_m). Solved to convergence (85 SQP iterations with
+    reference the C step plans for (controllers/nmpc_reference.py, governed_reference): for
+    a target 3 m ahead, 1 m ahead (position_cap_m). Solved to convergence (85 SQP iterations with
     these tolerances), the C step's plan is IPOPT's for the governed target to 1e-4 N
     (measured 6e-7 N), and 18 N away from IPOPT's for the raw target, so a missing cap is
-    seen. A target above the soft depth floor is placed REF_DEPTH_MARGIN_M below it."""
+    seen. From a start at 3.5 m/s, beyond the prediction's surge bound, the plan is IPOPT's
+    from the clipped start (6e-7 N) and 0.1 N from the unclipped one's (model_state). A
+    target above the soft depth floor is placed REF_DEPTH_MARGIN_M below it. The yaw wrap
+    of model_state is not seen here: the OCP is 2 pi periodic in the yaw."""
     params = load_params("thesis")
     cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-8, osqp_max_iter=200000,
                   tol_thrust_n=1e-8, tol_state=1e-10, max_iter=100, disturbance_time_s=0.0)
@@ -185,6 +187,17 @@ def test_the_nlp_bench_poses_the_ocp_the_c_step_solves_for_a_far_target():
                                                      target)
     np.testing.assert_allclose(ctrl.plan, governed.plan, rtol=0.0, atol=1e-4)
     assert np.abs(ctrl.plan - raw.plan).max() > 1.0
+    # a start faster than the prediction's surge bound (3.07 m/s): the C step clips it
+    fast = np.r_[0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 3.5, np.zeros(5)]
+    ctrl.reset(fast)
+    ctrl.step(0.0, fast, target)
+    assert ctrl.last_status == "ok"
+    ref = governed_reference(fast, target, cfg, Environment())
+    clipped = ReferenceOCP(params, cfg, tol=1e-12).solve(model_state(fast, ref, ctrl.nu_max),
+                                                         ref)
+    unclipped = ReferenceOCP(params, cfg, tol=1e-12).solve(fast[list(DOF4_IN_DOF6)], ref)
+    np.testing.assert_allclose(ctrl.plan, clipped.plan, rtol=0.0, atol=1e-4)
+    assert np.abs(ctrl.plan - unclipped.plan).max() > 0.01
     near_floor = np.r_[0.0, 0.0, 0.5, np.zeros(9)]
     above = governed_reference(near_floor, np.array([0.0, 0.0, 0.1, 0.0]), cfg, Environment())
     assert above[2] == pytest.approx(cfg.depth_min_m + REF_DEPTH_MARGIN_M)

@@ -84,7 +84,6 @@ struct wievle_ctrl {
   double z[WV_NZ], y[WV_NROWS];
   int has_y, fresh;
   double cand_z[WV_NZ], cand_y[WV_NROWS];
-  double Ax_last[WV_NA], Px_last[WV_NP];   /* the matrices OSQP holds */
   int qp_status;                           /* OSQP's status of the last QP */
 #endif
   /* before the last step's decision (for overrun) */
@@ -101,6 +100,13 @@ struct wievle_ctrl {
 };
 
 static int g_instances = 0;
+#if !WV_LINEAR
+/* OSQP's memory (wv_workspace.h) is static: it outlives a controller. What it holds: the
+   matrices of its last QP, and the ADMM step size as generated (adaptive rho changes it),
+   both recorded at the process's first wievle_ctrl_new, before any solve. */
+static int g_osqp_recorded = 0;
+static double g_Ax_last[WV_NA], g_Px_last[WV_NP], g_rho_setup;
+#endif
 
 /* ------------------------------------------------------------------ small helpers */
 static double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
@@ -306,6 +312,7 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
                           const double *y_warm, double *z_out, double *y_out, int *iters,
                           double *l_c, double *u_c) {
   OSQPSolver *s = &wv_solver;
+  c->qp_status = OSQP_UNSOLVED;   /* until OSQP has run on this QP's data */
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
   for (int i = 0; i < WV_NROWS; ++i) {   /* OSQP's infinity, as its Python interface does */
     l_c[i] = fmax(lo[i], -OSQP_INFTY);
@@ -314,12 +321,12 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
   *iters = 0;
   /* OSQP refuses data it cannot use (NaN, l > u) and would then solve the previous QP */
   if (osqp_update_data_vec(s, q, l_c, u_c) != 0) return 0;
-  int new_A = memcmp(Ax, c->Ax_last, sizeof(double) * WV_NA) != 0;
-  int new_P = Px != NULL && memcmp(Px, c->Px_last, sizeof(double) * WV_NP) != 0;
+  int new_A = memcmp(Ax, g_Ax_last, sizeof(double) * WV_NA) != 0;
+  int new_P = Px != NULL && memcmp(Px, g_Px_last, sizeof(double) * WV_NP) != 0;
   if (new_A || new_P) {
     if (!all_finite(Ax, WV_NA) || (new_P && !all_finite(Px, WV_NP))) return 0;
-    if (new_A) memcpy(c->Ax_last, Ax, sizeof(double) * WV_NA);
-    if (new_P) memcpy(c->Px_last, Px, sizeof(double) * WV_NP);
+    if (new_A) memcpy(g_Ax_last, Ax, sizeof(double) * WV_NA);
+    if (new_P) memcpy(g_Px_last, Px, sizeof(double) * WV_NP);
     if (osqp_update_data_mat(s, new_P ? Px : OSQP_NULL, OSQP_NULL, WV_NP,
                              new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA) != 0) return 0;
   }
@@ -621,16 +628,17 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
         for (int i = 0; i < U0; ++i)
           z_new[i] = clip(z_new[i], -wv_x_hi[i % n], wv_x_hi[i % n]);
     }
-    if (!ok && (WV_REAL_TIME || it == 0)) {
+    /* A later QP that runs into OSQP's iteration limit (at a tight tolerance) ends the
+       solve where a spent SQP iteration limit would: the iterate so far, inside the thrust
+       box (line-search steps from a start inside it), is the plan ("maxiter"). Any other
+       failure (data OSQP refuses, infeasibility, non-finite values) fails the step. */
+    if (!ok && !WV_REAL_TIME && it > 0 && c->qp_status == OSQP_MAX_ITER_REACHED) break;
+    if (!ok) {
       c->has_cand = 0;
       *iterations = iters;
       *status = WIEVLE_STATUS_OK;
       return 0;
     }
-    /* A later QP that fails (OSQP's iteration limit at a tight tolerance) ends the solve
-       where a spent iteration limit would: the iterate so far, inside the thrust box
-       (accepted line-search steps from a start inside it), is the plan ("maxiter"). */
-    if (!ok) break;
     memcpy(y, y_new, sizeof y);
     have_y = 1;
     if (WV_REAL_TIME) {   /* the full step, once */
@@ -690,6 +698,10 @@ static void reset_solver(wievle_ctrl *c, const double x0[12]) {
   c->has_y = 0;
   c->fresh = 1;
   c->has_cand = 0;
+  /* OSQP's adaptive rho carries over from the previous run's QPs (a QP of more than
+     adaptive_rho_interval ADMM iterations changes it): set it back, so that a reset
+     controller computes what the process's first one computed */
+  if (wv_solver.settings->rho != g_rho_setup) osqp_update_rho(&wv_solver, g_rho_setup);
   osqp_cold_start(&wv_solver);
 }
 
@@ -953,8 +965,12 @@ wievle_ctrl *wievle_ctrl_new(void) {
 #if WV_LINEAR
   if (!dense_setup(c, x0)) { wievle_ctrl_free(c); return NULL; }
 #else
-  memcpy(c->Ax_last, wv_Ax_setup, sizeof c->Ax_last);
-  memcpy(c->Px_last, wv_Px_setup, sizeof c->Px_last);
+  if (!g_osqp_recorded) {
+    memcpy(g_Ax_last, wv_Ax_setup, sizeof g_Ax_last);
+    memcpy(g_Px_last, wv_Px_setup, sizeof g_Px_last);
+    g_rho_setup = wv_solver.settings->rho;
+    g_osqp_recorded = 1;
+  }
 #endif
   wievle_ctrl_reset(c, x0);
   return c;
