@@ -499,6 +499,31 @@ def test_a_reset_controller_plans_what_it_planned_before_a_run_with_long_qps():
     np.testing.assert_allclose(ctrl.plan, before, rtol=0.0, atol=1e-6)
 
 
+def test_a_time_budget_caps_the_qps_iterations():
+    """OSQP's generated code has no time limit: at tight QP settings the climb-and-turn
+    step above runs its first QP for thousands of ADMM iterations (measured 4389-5310,
+    60-75 ms here, several times that on a slow board). With a time budget (2 ms here) the
+    C step caps the QP's iterations at what the budget leaves at the measured time per
+    iteration, so the QP ends at OSQP's limit long before that (about 140 iterations on
+    the 2-core machine; a machine 30 times faster would still stop below 4389), and the
+    step, whose first QP failed, falls back. No time is asserted: the iterations are."""
+    params = load_params("thesis")
+    cfg = replace(load_mpc_config("thesis"), osqp_eps=1e-6, osqp_max_iter=20000,
+                  disturbance_time_s=0.0, max_iter=1)
+    x0 = np.r_[0.0, 0.0, 5.0, np.zeros(9)]
+    target = np.array([0.0, 0.0, 4.0, 3.0])
+    free = NonlinearMPC(params, cfg)
+    free.reset(x0)
+    free.step(0.0, x0, target)
+    uncapped = free.last_qp_iterations
+    assert free.last_status == "maxiter" and uncapped > 4000
+    capped = NonlinearMPC(params, replace(cfg, time_budget_ms=2.0))
+    capped.reset(x0)
+    capped.step(0.0, x0, target)
+    assert capped.last_qp_iterations < uncapped
+    assert capped.last_status == "fallback-hover"
+
+
 def test_a_dead_thruster_known_at_rest_still_gives_a_plan():
     """With a thruster dead and another at half, the hover wrench is out of reach; the
     model linearised at rest has no drag slope, so the QP with the hard velocity bounds is

@@ -85,6 +85,8 @@ struct wievle_ctrl {
   int has_y, fresh;
   double cand_z[WV_NZ], cand_y[WV_NROWS];
   int qp_status;                           /* OSQP's status of the last QP */
+  double step_tic;                         /* when this step began [ms] */
+  double admm_ms_per_iter;                 /* measured (time budget only; 0: unknown) */
 #endif
   /* before the last step's decision (for overrun) */
   int before_has_plan, before_index;
@@ -106,6 +108,7 @@ static int g_instances = 0;
    both recorded at the process's first wievle_ctrl_new, before any solve. */
 static int g_osqp_recorded = 0;
 static double g_Ax_last[WV_NA], g_Px_last[WV_NP], g_rho_setup;
+static OSQPInt g_max_iter_setup;
 #endif
 
 /* ------------------------------------------------------------------ small helpers */
@@ -331,7 +334,20 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
                              new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA) != 0) return 0;
   }
   if (z_warm != NULL && y_warm != NULL && osqp_warm_start(s, z_warm, y_warm) != 0) return 0;
+  /* With a time budget no QP may run far past it, and OSQP's generated code has no time
+     limit: its iterations are capped at what the budget leaves, at the measured time per
+     iteration. A capped QP ends at OSQP's limit (the SQP keeps its iterate; otherwise the
+     step fails), and the budget check then decides whether the step was in time. */
+  s->settings->max_iter = g_max_iter_setup;
+  if (WV_BUDGET_MS > 0.0 && c->admm_ms_per_iter > 0.0) {
+    double left = WV_BUDGET_MS - (now_ms() - c->step_tic);
+    double fits = floor(left / c->admm_ms_per_iter);
+    if (fits < (double)g_max_iter_setup) s->settings->max_iter = fits < 1.0 ? 1 : (OSQPInt)fits;
+  }
+  double admm_tic = now_ms();
   osqp_solve(s);
+  if (WV_BUDGET_MS > 0.0 && s->info->iter > 0)
+    c->admm_ms_per_iter = (now_ms() - admm_tic) / (double)s->info->iter;
   *iters = (int)s->info->iter;
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
   int st = (int)s->info->status_val;
@@ -969,7 +985,19 @@ wievle_ctrl *wievle_ctrl_new(void) {
     memcpy(g_Ax_last, wv_Ax_setup, sizeof g_Ax_last);
     memcpy(g_Px_last, wv_Px_setup, sizeof g_Px_last);
     g_rho_setup = wv_solver.settings->rho;
+    g_max_iter_setup = wv_solver.settings->max_iter;
     g_osqp_recorded = 1;
+  }
+  if (WV_BUDGET_MS > 0.0) {
+    /* the time per ADMM iteration, so that the first step's QPs are capped too: the
+       set-up QP for fewer iterations than adaptive rho waits for (the reset below
+       cold-starts the solver, so nothing of it remains) */
+    wv_solver.settings->max_iter = 20;
+    double admm_tic = now_ms();
+    osqp_solve(&wv_solver);
+    if (wv_solver.info->iter > 0)
+      c->admm_ms_per_iter = (now_ms() - admm_tic) / (double)wv_solver.info->iter;
+    wv_solver.settings->max_iter = g_max_iter_setup;
   }
 #endif
   wievle_ctrl_reset(c, x0);
@@ -1045,6 +1073,9 @@ int wievle_ctrl_step_ex(wievle_ctrl *c, double t, const double x[12], const doub
     return bad;
   }
   double tic = now_ms();
+#if !WV_LINEAR
+  c->step_tic = tic;
+#endif
   c->model_ms = c->qp_ms = 0.0;
   double ref[4];
   memcpy(ref, ref_in, sizeof ref);
