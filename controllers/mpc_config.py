@@ -61,8 +61,9 @@ class MPCConfig:
         OSQP ADMM iterations per QP.
     time_budget_ms : float
         A solve slower than this counts as failed and the fallback is used [ms]; nmpc also
-        stops iterating at half of it. 0 disables it (the default for simulation, where it
-        would make results depend on the machine's load).
+        stops iterating at half of it, and the nonlinear MPCs cap each QP's ADMM iterations
+        at what it leaves. 0 disables it (the default for simulation, where it would make
+        results depend on the machine's load).
     disturbance_time_s : float
         Time constant of the disturbance observer that makes the MPCs and the LQR
         offset-free (:mod:`controllers.disturbance`) [s]; 0 switches it off.
