@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -94,27 +96,25 @@ class _Solve:
 
 
 class _OptiNLP:
-    """The OCP in CasADi Opti with one set of IPOPT options."""
+    """The OCP in CasADi Opti with one set of IPOPT options; ``cost(x, u, ref, k)`` is
+    stage k's cost (:func:`stage_cost` with the weights bound)."""
 
-    def __init__(self, F: ca.Function, params: VehicleParams, config: MPCConfig,
-                 hover: np.ndarray, options: dict[str, object]) -> None:
-        N = config.horizon
+    def __init__(self, F: ca.Function, params: VehicleParams, N: int,
+                 cost: Callable[[ca.MX, ca.MX, ca.MX, int], ca.MX],
+                 options: dict[str, object]) -> None:
         nu_max = velocity_bounds(params)
-        weights = np.array([*config.q_position, config.q_yaw, *config.q_velocity])
-        P_terminal = riccati_terminal(params, config)
         t = params.thrusters
         opti = ca.Opti()
         X, U = opti.variable(8, N), opti.variable(N_THRUST, N)
         x0, ref = opti.parameter(8), opti.parameter(4)
-        cost = 0
+        total = 0
         for k in range(N):   # constraints in stage order: 8 dynamics, 4 thrust, 4 velocity
             opti.subject_to(X[:, k] == F(x0 if k == 0 else X[:, k - 1], U[:, k],
                                          ca.DM.zeros(4)))
             opti.subject_to(opti.bounded(t.t_rev_n, U[:, k], t.t_fwd_n))
             opti.subject_to(opti.bounded(-nu_max, X[4:8, k], nu_max))
-            cost += stage_cost(X[:, k], U[:, k], ref, k, N, weights, P_terminal,
-                               config.r_effort, hover)
-        opti.minimize(cost)
+            total += cost(X[:, k], U[:, k], ref, k)
+        opti.minimize(total)
         opti.solver("ipopt", {"print_time": False},
                     {"print_level": 0, "sb": "yes", "max_iter": 3000, **options})
         self.opti, self.X, self.U, self.x0, self.ref = opti, X, U, x0, ref
@@ -178,18 +178,19 @@ class ReferenceOCP:
         F, _ = shooting_map(params, 4, dt, rk4_substeps(params, dt, velocity_bounds(params)), 1)
         self._N = N
         self._hover = trim(params, HOVER_DEPTH_M).require().thrust
-        self._cold = _OptiNLP(F, params, config, self._hover, {"tol": tol})
-        self._warm = _OptiNLP(F, params, config, self._hover, {"tol": tol, **_WARM_OPTIONS})
+        cost = partial(stage_cost, N=N,
+                       weights=np.array([*config.q_position, config.q_yaw, *config.q_velocity]),
+                       P_terminal=riccati_terminal(params, config), r_effort=config.r_effort,
+                       hover=self._hover)
+        self._cold = _OptiNLP(F, params, N, cost, {"tol": tol})
+        self._warm = _OptiNLP(F, params, N, cost, {"tol": tol, **_WARM_OPTIONS})
         self._last: _Solve | None = None
         # the same cost of any plan, its states rolled out from x0 (single shooting)
-        weights = np.array([*config.q_position, config.q_yaw, *config.q_velocity])
-        P_terminal = riccati_terminal(params, config)
         x0, ref, U = ca.MX.sym("x0", 8), ca.MX.sym("ref", 4), ca.MX.sym("U", N_THRUST, N)
         x, rolled = x0, 0
         for k in range(N):
             x = F(x, U[:, k], ca.DM.zeros(4))
-            rolled += stage_cost(x, U[:, k], ref, k, N, weights, P_terminal,
-                                 config.r_effort, self._hover)
+            rolled += cost(x, U[:, k], ref, k)
         self._plan_cost = ca.Function("plan_cost", [x0, ref, U], [rolled])
 
     def plan_cost(self, x0: np.ndarray, reference: np.ndarray, plan: np.ndarray) -> float:

@@ -57,13 +57,19 @@ class OracleLog:
             "status": self.inner.last_status, "sqp_iterations": self.inner.last_iterations,
             "ipopt_status": best.status, "from_warm": best.from_warm,
             "ipopt_iterations_warm": best.iterations_warm,
-            "ipopt_iterations_cold": best.iterations_cold, "cost": best.cost,
+            "ipopt_iterations_cold": best.iterations_cold, "ipopt_ms_warm": best.solve_ms_warm,
+            "ipopt_ms_cold": best.solve_ms_cold, "cost": best.cost,
             "first_thrust_diff_n": math.nan if plan is None else
             float(np.abs(plan[0] - best.plan[0]).max()),
             "plan_diff_n": math.nan if plan is None else float(np.abs(plan - best.plan).max()),
             "cost_excess": math.nan if plan is None else
             self.oracle.plan_cost(x4, ref, plan) - best.cost})
         return cmd
+
+
+def _warm_solved(rows: list[dict[str, object]]) -> list[dict[str, object]]:
+    """The steps that had a warm solve (all but the first, and any after a failed one)."""
+    return [r for r in rows if math.isfinite(r["ipopt_ms_warm"])]
 
 
 def _spread(values: list[float]) -> dict[str, float]:
@@ -87,17 +93,21 @@ def run(json_path: str | None = None) -> dict[str, object]:
     simulate(scenario, log)
     rows = log.rows
     failed = sum(r["ipopt_status"] != "Solve_Succeeded" for r in rows)
-    warm = [r["ipopt_iterations_warm"] for r in rows[1:]]
+    warm_rows = _warm_solved(rows)
     report: dict[str, object] = {
         "scenario": scenario.name, "steps": len(rows), "ipopt_failed": failed,
         "best_from_warm": int(sum(bool(r["from_warm"]) for r in rows)),
-        "ipopt_iterations_warm": _spread(warm),
-        "ipopt_iterations_cold": _spread([r["ipopt_iterations_cold"] for r in rows])}
+        "ipopt_iterations_warm": _spread([r["ipopt_iterations_warm"] for r in warm_rows]),
+        "ipopt_ms_warm": _spread([r["ipopt_ms_warm"] for r in warm_rows]),
+        "ipopt_iterations_cold": _spread([r["ipopt_iterations_cold"] for r in rows]),
+        "ipopt_ms_cold": _spread([r["ipopt_ms_cold"] for r in rows])}
     w, c = report["ipopt_iterations_warm"], report["ipopt_iterations_cold"]
     print(f"  IPOPT iterations, warm: median {w['median']:.0f}, p95 {w['p95']:.0f}, max "
-          f"{w['max']:.0f}; cold: median {c['median']:.0f}, p95 {c['p95']:.0f}, max "
-          f"{c['max']:.0f}; the warm solve was the better on {report['best_from_warm']} of "
-          f"{len(rows)} steps; {failed} steps without a converged solve")
+          f"{w['max']:.0f} ({report['ipopt_ms_warm']['median']:.0f} ms median per solve); "
+          f"cold: median {c['median']:.0f}, p95 {c['p95']:.0f}, max {c['max']:.0f} "
+          f"({report['ipopt_ms_cold']['median']:.0f} ms); the warm solve was the better on "
+          f"{report['best_from_warm']} of {len(rows)} steps; {failed} steps without a "
+          f"converged solve")
     by_status: dict[str, list[dict[str, object]]] = defaultdict(list)
     for r in rows:
         by_status[str(r["status"])].append(r)
@@ -108,7 +118,7 @@ def run(json_path: str | None = None) -> dict[str, object]:
         first = _spread([r["first_thrust_diff_n"] for r in group])
         whole = _spread([r["plan_diff_n"] for r in group])
         excess = _spread([r["cost_excess"] for r in group])
-        warm_it = _spread([r["ipopt_iterations_warm"] for r in group if r is not rows[0]])
+        warm_it = _spread([r["ipopt_iterations_warm"] for r in _warm_solved(group)])
         optimum = float(np.median([r["cost"] for r in group]))
         report[status] = {"steps": len(group),
                           "sqp_iterations_median": float(np.median(

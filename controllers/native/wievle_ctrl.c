@@ -299,6 +299,19 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
                           const double *y_warm, double *z_out, double *y_out, int *iters,
                           double *l_c, double *u_c);
 
+/* OSQP's solve of the QP it holds; with a time budget, the time per ADMM iteration is
+   recorded for the iteration cap of the next QPs. */
+static void admm_solve(wievle_ctrl *c) {
+  if (!(WV_BUDGET_MS > 0.0)) {
+    osqp_solve(&wv_solver);
+    return;
+  }
+  double tic = now_ms();
+  osqp_solve(&wv_solver);
+  if (wv_solver.info->iter > 0)
+    c->admm_ms_per_iter = (now_ms() - tic) / (double)wv_solver.info->iter;
+}
+
 /* One QP solve warm-started at (z, y) when there is one; returns 1 on success. */
 static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
                     const double *Ax, const double *Px, const double *z_warm,
@@ -344,10 +357,7 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
     double fits = floor(left / c->admm_ms_per_iter);
     if (fits < (double)g_max_iter_setup) s->settings->max_iter = fits < 1.0 ? 1 : (OSQPInt)fits;
   }
-  double admm_tic = now_ms();
-  osqp_solve(s);
-  if (WV_BUDGET_MS > 0.0 && s->info->iter > 0)
-    c->admm_ms_per_iter = (now_ms() - admm_tic) / (double)s->info->iter;
+  admm_solve(c);
   *iters = (int)s->info->iter;
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
   int st = (int)s->info->status_val;
@@ -993,10 +1003,7 @@ wievle_ctrl *wievle_ctrl_new(void) {
        set-up QP for fewer iterations than adaptive rho waits for (the reset below
        cold-starts the solver, so nothing of it remains) */
     wv_solver.settings->max_iter = 20;
-    double admm_tic = now_ms();
-    osqp_solve(&wv_solver);
-    if (wv_solver.info->iter > 0)
-      c->admm_ms_per_iter = (now_ms() - admm_tic) / (double)wv_solver.info->iter;
+    admm_solve(c);
     wv_solver.settings->max_iter = g_max_iter_setup;
   }
 #endif
