@@ -5,16 +5,21 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from controllers.base import Controller, HealthAware, OverrunAware, StatusReporting
-from controllers.cascade import PIDCascade, ThesisCascade, load_pid_gains, load_thesis_gains
-from controllers.linear_mpc import LinearMPC
-from controllers.lqr import LQRController
-from controllers.mpc_config import load_mpc_config
-from controllers.nmpc import NonlinearMPC, nmpc_variant
-from controllers.open_loop import OpenLoopThrust
-from models.environment import Environment
-from models.params import VehicleParams
-from models.validation import Fields, InputError
+from wievle_ocp.controllers.base import Controller, HealthAware, OverrunAware, StatusReporting
+from wievle_ocp.controllers.cascade import (
+    PIDCascade,
+    ThesisCascade,
+    load_pid_gains,
+    load_thesis_gains,
+)
+from wievle_ocp.controllers.linear_mpc import LinearMPC
+from wievle_ocp.controllers.lqr import LQRController
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.controllers.nmpc import NonlinearMPC, nmpc_variant
+from wievle_ocp.controllers.open_loop import OpenLoopThrust
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.validation import Fields, InputError
 
 
 @dataclass(frozen=True)
@@ -25,9 +30,9 @@ class TuningFiles:
     Attributes
     ----------
     mpc : str or None
-        MPC/LQR settings (:func:`controllers.mpc_config.load_mpc_config`).
+        MPC/LQR settings (:func:`wievle_ocp.controllers.mpc_config.load_mpc_config`).
     gains : str or None
-        PID gains (:func:`controllers.cascade.load_pid_gains`).
+        PID gains (:func:`wievle_ocp.controllers.cascade.load_pid_gains`).
     """
 
     mpc: str | None = None

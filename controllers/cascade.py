@@ -26,7 +26,7 @@ A velocity reference (thesis Figures 27-31) drives the inner loop alone.
 restoring force at the current attitude as feedforward (hover trim), back-calculation
 anti-windup fed with the wrench the allocation actually achieved, the constrained
 allocation with reverse thrust and heave and yaw priority
-(:class:`models.allocation.ConstrainedAllocator`), and velocity commands scaled down to
+(:class:`wievle_ocp.models.allocation.ConstrainedAllocator`), and velocity commands scaled down to
 what the thrusters can hold against drag, so that a far target does not saturate them and
 depth is kept.
 
@@ -44,15 +44,14 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-
-from controllers.pid import PID, PIDGains
-from models.allocation import ConstrainedAllocator, torque2thrust_thesis
-from models.codegen import Evaluator
-from models.dynamics import damping_force
-from models.params import VehicleParams
-from models.rotations import body_to_ned_rows, ned_to_yaw, wrap_angle, yaw_to_ned
-from models.thrusters import CONTROLLED_ROWS, thruster_geometry
-from models.validation import Fields, InputError, read_toml
+from wievle_ocp.controllers.pid import PID, PIDGains
+from wievle_ocp.models.allocation import ConstrainedAllocator, torque2thrust_thesis
+from wievle_ocp.models.codegen import Evaluator
+from wievle_ocp.models.dynamics import damping_force
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import body_to_ned_rows, ned_to_yaw, wrap_angle, yaw_to_ned
+from wievle_ocp.models.thrusters import CONTROLLED_ROWS, thruster_geometry
+from wievle_ocp.models.validation import Fields, InputError, read_toml
 
 GAINS_DIR = Path(__file__).resolve().parent / "gains"
 VELOCITY_AXES = ("u", "v", "w", "r")  # inner loop: body velocities -> X, Y, Z, N
@@ -350,7 +349,7 @@ class PIDCascade:
 
     Command limit: the thrust that would hold nu_c at steady state is
     T_ff + A^-1 D(nu_c) nu_c, with T_ff = A^-1 g_B(eta) the trim at the current attitude and
-    D(nu) nu the drag of :func:`models.dynamics.damping_force` (the plant's own law). The
+    D(nu) nu the drag of :func:`wievle_ocp.models.dynamics.damping_force` (the plant's own law). The
     scale s is the largest for which that thrust keeps within ``force_margin`` of the room
     each thruster has between T_ff and its limits (and the speed and yaw-rate caps hold);
     drag is quadratic in speed, so a thruster's load is a s^2 + b s (quadratic plus
@@ -512,9 +511,9 @@ def _matvec(rows: list[list[float]], v: Sequence[float]) -> list[float]:
 
 
 class _DragEvaluator:
-    """The plant's drag D(nu) nu (:func:`models.dynamics.damping_force`) for a command.
+    """The plant's drag D(nu) nu (:func:`wievle_ocp.models.dynamics.damping_force`) for a command.
 
-    Evaluated through a bound CasADi buffer (:class:`models.codegen.Evaluator`, about
+    Evaluated through a bound CasADi buffer (:class:`wievle_ocp.models.codegen.Evaluator`, about
     1 us). :meth:`split` returns the surge, sway, heave and yaw rows in two parts: the drag
     law's (quadratic in speed, or linear for ``drag.law = "linear"``) and the extra linear
     damping.

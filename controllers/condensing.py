@@ -8,7 +8,7 @@ U = [u_0; ...; u_{N-1}]::
                                      Psi_k = sum_{i=0}^{k} A^i E
 
 (Borrelli, Bemporad & Morari 2017, sec. 8.2, "batch approach"). Substituted into the cost
-1/2 z'Pz + q'z of :class:`controllers.linear_mpc.StageQP` (z = [X, U, S]) this leaves, in
+1/2 z'Pz + q'z of :class:`wievle_ocp.controllers.linear_mpc.StageQP` (z = [X, U, S]) this leaves, in
 w = [U, S],
 
     1/2 w' H w + f' w,   H = blkdiag(Gamma' P_xx Gamma + P_uu, P_ss),

@@ -13,7 +13,7 @@ the reference: no offset, whatever caused it.
 
 Disturbance model (input disturbance): d = [X, Y, Z, N], a force in NED axes [N] and a
 moment about the vertical [N m], added to the 4-DOF model's right-hand side
-(:func:`models.dynamics.generalized_force`, ``external_ned``). NED axes because the loads
+(:func:`wievle_ocp.models.dynamics.generalized_force`, ``external_ned``). NED axes because the loads
 that matter (current, buoyancy, a tether) are fixed in the earth frame while the vehicle
 turns.
 
@@ -39,8 +39,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-
-from controllers.prediction import (
+from wievle_ocp.controllers.prediction import (
     N_DISTURBANCE,
     N_THRUST,
     propagated,
@@ -48,11 +47,11 @@ from controllers.prediction import (
     sensitivity_substep,
     velocity_bounds,
 )
-from models.codegen import Evaluator, compiled
-from models.dynamics import DOF4_IN_DOF6
-from models.params import VehicleParams
-from models.rotations import ned_to_yaw, yaw_to_ned
-from models.thrusters import thruster_geometry
+from wievle_ocp.models.codegen import Evaluator, compiled
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import ned_to_yaw, yaw_to_ned
+from wievle_ocp.models.thrusters import thruster_geometry
 
 _DOF4 = np.array(DOF4_IN_DOF6)   # the 4-DOF state inside the 6-DOF one
 
@@ -157,10 +156,10 @@ def observer_function(params: VehicleParams, dt: float) -> ca.Function:
     """The observer's one-step prediction: (x (8,), T (4,), d (4,)) ->
     (x_next (8,), d nu_next / d T (4, 4)).
 
-    x_next is the MPC's shooting interval (:func:`controllers.prediction.shooting_map`,
+    x_next is the MPC's shooting interval (:func:`wievle_ocp.controllers.prediction.shooting_map`,
     sub-steps for the velocity bounds); only dx+ / dT is propagated (4 sensitivity columns,
     the full Jacobians carry 9). Interpreted; :class:`DisturbanceObserver` compiles it, the MPCs
-    generate it into their C step (:mod:`controllers.native`).
+    generate it into their C step (:mod:`wievle_ocp.controllers.native`).
     """
     substeps = rk4_substeps(params, dt, velocity_bounds(params))
     sens, _ = sensitivity_substep(params, 4, dt / substeps, ())

@@ -1,14 +1,16 @@
 """What the MPCs share: the controller step in C, thrust bounds with health, statistics.
 
 Every MPC (``mpc-linear``, ``nmpc``, ``nmpc-rt``, ``nmpc-6dof(-rt)``) runs its whole step in
-the compiled C of :mod:`controllers.native`; this class is the Python face of it. Per step
+the compiled C of :mod:`wievle_ocp.controllers.native`; this class is the Python face of it. Per
+step
 the C code
 
-1. moves the disturbance estimate with the new state (:mod:`controllers.disturbance`) and
+1. moves the disturbance estimate with the new state (:mod:`wievle_ocp.controllers.disturbance`) and
    centres the effort cost on the thrust that cancels it (offset-free MPC);
 2. brings a target farther than ``position_cap_m`` within that distance (reference
    governor: the vehicle approaches at full authority with its depth held);
-3. solves the subclass's QP or SQP (:mod:`controllers.linear_mpc`, :mod:`controllers.nmpc`);
+3. solves the subclass's QP or SQP (:mod:`wievle_ocp.controllers.linear_mpc`,
+:mod:`wievle_ocp.controllers.nmpc`);
 4. on a failed QP, a solve over ``time_budget_ms`` or an injected failure applies the next
    thrust of the previous plan ("fallback-shifted"), and once that plan is used up the
    hover trim ("fallback-hover");
@@ -25,14 +27,13 @@ from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
-
-from controllers.disturbance import observer_constants, observer_function
-from controllers.mpc_config import MPCConfig
-from controllers.native import ModelCode, NativeProblem, NativeStep, model_key
-from controllers.prediction import renamed
-from models.params import VehicleParams
-from models.thrusters import thruster_geometry
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.controllers.disturbance import observer_constants, observer_function
+from wievle_ocp.controllers.mpc_config import MPCConfig
+from wievle_ocp.controllers.native import ModelCode, NativeProblem, NativeStep, model_key
+from wievle_ocp.controllers.prediction import renamed
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 N_THRUST = 4
 
@@ -132,7 +133,7 @@ class HorizonController:
 
     @property
     def disturbance_estimate(self) -> np.ndarray:
-        """d_hat: NED force [N] and yaw moment [N m] (:mod:`controllers.disturbance`)."""
+        """d_hat: NED force [N] and yaw moment [N m] (:mod:`wievle_ocp.controllers.disturbance`)."""
         return self._native.disturbance()
 
     def step(self, t: float, x_hat: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -10,22 +10,23 @@ Diehl 2017, ch. 8.8) in the stacked variables z = [x_1..x_N, u_0..u_{N-1}, s_1..
          z_lo <= z <= z_hi                           (thrust box, slack >= 0, ...)
 
 :class:`StageQP` holds its sparsity pattern and constant data. The nonlinear MPCs' step
-fills in the values and solves it with OSQP in C (:mod:`controllers.native`,
+fills in the values and solves it with OSQP in C (:mod:`wievle_ocp.controllers.native`,
 ``wievle_ctrl.c``), passing OSQP only vectors, plus the values of P and A when they change
 (their sparsity is fixed, so the KKT pattern is too).
 
 ``mpc-linear`` predicts with the zero-order-hold discretisation of the 4-DOF hover
-linearisation (:mod:`models.linearise`). Its state is the error in the current-yaw frame
+linearisation (:mod:`wievle_ocp.models.linearise`). Its state is the error in the current-yaw frame
 (thesis eq. 39 style): e = [R(psi)^T (p - p_ref) horizontally, z - z_ref, wrap(psi - psi_ref),
 u, v, w, r], so the yaw-0 linearisation holds at any heading and the matrices, P and q are
 constant. Its prediction is therefore time-invariant, and its step solves the QP condensed
-(:mod:`controllers.condensing`: the states eliminated, a dense QP in the inputs and slacks
+(:mod:`wievle_ocp.controllers.condensing`: the states eliminated, a dense QP in the inputs and
+slacks
 with a constant Hessian) with DAQP, a dense active-set solver warm-started with the last
 working set: a step forms only the gradient, the bounds and the soft rows. Walls are
 half-planes in the earth frame; in the rotated error coordinates their rows are
 (R^T n) . e_xy >= ..., so with walls or blocks the soft rows change every step too.
 
-Failure handling is shared by every MPC (:class:`controllers.horizon.HorizonController`).
+Failure handling is shared by every MPC (:class:`wievle_ocp.controllers.horizon.HorizonController`).
 """
 
 from __future__ import annotations
@@ -37,17 +38,16 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import solve_discrete_are
-
-from controllers.condensing import condense
-from controllers.horizon import N_THRUST, HorizonController
-from controllers.mpc_config import MPCConfig, load_mpc_config
-from controllers.native import NativeProblem, OSQPProblem, merge_data
-from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment
-from models.linearise import linearise
-from models.params import VehicleParams
-from models.rotations import ned_to_yaw, wrap_angle
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.controllers.condensing import condense
+from wievle_ocp.controllers.horizon import N_THRUST, HorizonController
+from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
+from wievle_ocp.controllers.native import NativeProblem, OSQPProblem, merge_data
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.linearise import linearise
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import ned_to_yaw, wrap_angle
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 
 def error_state(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -370,7 +370,8 @@ class LinearMPC(HorizonController):
         + sum_k l1 s_k + l2 |s_k|^2,   u = T - T_hover, e as in the module docstring,
 
     with e_{k+1} = A e_k + B u_k + E d_hat and u_ref = T_ref - T_hover, the thrust that cancels
-    the disturbance estimate (:mod:`controllers.disturbance`; zero with the observer off).
+    the disturbance estimate (:mod:`wievle_ocp.controllers.disturbance`; zero with the observer
+    off).
     The step runs in C (``wievle_ctrl.c``, the linear branch of ``solve``).
 
     Parameters
@@ -402,7 +403,8 @@ class LinearMPC(HorizonController):
         self._start()
 
     def _problem(self) -> NativeProblem:
-        """The C step's data: the condensed QP's constant parts (:mod:`controllers.condensing`)."""
+        """The C step's data: the condensed QP's constant parts
+        (:mod:`wievle_ocp.controllers.condensing`)."""
         cfg, L = self.config, self.layout
         P = self.qp.P_full
         dense = condense(P, L.u0, L.s0, self._Ad, self._Bd, self._Ed, L.N, (0, 1, 2))

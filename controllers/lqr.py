@@ -1,19 +1,19 @@
 """``lqr``: discrete LQR on the 4-DOF hover linearisation, through the constrained allocation.
 
 The baseline for the MPCs: the same error state
-(:func:`controllers.linear_mpc.error_state`: position error in the current-yaw frame,
+(:func:`wievle_ocp.controllers.linear_mpc.error_state`: position error in the current-yaw frame,
 wrapped yaw, body velocities) and the same weights Q, R (``controllers/mpc/<preset>.toml``),
 but no constraints in the design. The gain is python-control's ``dlqr`` at the
 controller's own period (Anderson & Moore 1990, ch. 2)::
 
     du = -K e,   tau = B4 (T_hover + du) - d_hat   (4-DOF wrench [X, Y, Z, N])
 
-and the wrench goes through :class:`models.allocation.ConstrainedAllocator`, which keeps
+and the wrench goes through :class:`wievle_ocp.models.allocation.ConstrainedAllocator`, which keeps
 every thrust inside [T_REV, T_FWD] x health and, when the demand is not attainable, gives
 up surge, sway and yaw before heave (it keeps depth). The position error is capped to
 ``position_cap_m`` before the gain, so a far target gives a saturated steady approach
 instead of a linear law asked for hundreds of newtons. d_hat is the disturbance estimate
-in body axes (:mod:`controllers.disturbance`, ``disturbance_time_s``), which removes the
+in body axes (:mod:`wievle_ocp.controllers.disturbance`, ``disturbance_time_s``), which removes the
 steady offset a current or a buoyancy error would leave.
 """
 
@@ -23,14 +23,13 @@ import time
 
 import control
 import numpy as np
-
-from controllers.disturbance import DisturbanceObserver, body_disturbance
-from controllers.linear_mpc import error_state, hover_model
-from controllers.mpc_config import MPCConfig, load_mpc_config
-from models.allocation import ConstrainedAllocator
-from models.params import VehicleParams
-from models.thrusters import thruster_geometry
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.controllers.disturbance import DisturbanceObserver, body_disturbance
+from wievle_ocp.controllers.linear_mpc import error_state, hover_model
+from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
+from wievle_ocp.models.allocation import ConstrainedAllocator
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 
 class LQRController:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from models.validation import Fields, InputError, read_toml
+from wievle_ocp.models.validation import Fields, InputError, read_toml
 
 MPC_DIR = Path(__file__).resolve().parent / "mpc"
 
@@ -66,7 +66,7 @@ class MPCConfig:
         results depend on the machine's load).
     disturbance_time_s : float
         Time constant of the disturbance observer that makes the MPCs and the LQR
-        offset-free (:mod:`controllers.disturbance`) [s]; 0 switches it off.
+        offset-free (:mod:`wievle_ocp.controllers.disturbance`) [s]; 0 switches it off.
     position_cap_m : float
         The position error is capped to this length [m] (the reference is moved towards the
         vehicle), in the LQR and both MPCs: a far target then asks for a steady saturated

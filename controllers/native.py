@@ -1,6 +1,7 @@
 """The MPC step as C code: generate it, compile it once (cached on disk) and call it.
 
-Every MPC of :mod:`controllers.linear_mpc` and :mod:`controllers.nmpc` runs its whole step
+Every MPC of :mod:`wievle_ocp.controllers.linear_mpc` and :mod:`wievle_ocp.controllers.nmpc` runs
+its whole step
 (disturbance observer, reference governor, constraints, QP, fallback chain, thrust bounds
 with health) in one C function, ``wievle_ctrl_step`` of ``controllers/native/wievle_ctrl.c``.
 A controller describes its problem as a :class:`NativeProblem` (sizes, weights, the QP's
@@ -19,7 +20,7 @@ The Python controllers call the compiled library through :class:`NativeStep` (ct
 ``wievle export`` (:mod:`controllers.export`) writes the same sources with a Makefile and
 an example program: the vehicle runs the computation the simulations ran.
 
-The library is cached in :func:`models.codegen.cache_dir` under a hash of everything that
+The library is cached in :func:`wievle_ocp.models.codegen.cache_dir` under a hash of everything that
 goes into it (the sources other than OSQP's, the OSQP problem data and settings, the CasADi
 and OSQP versions, the compiler and its flags), so only the first construction on a
 machine pays the OSQP code generation and the compile.
@@ -45,14 +46,14 @@ import casadi as ca
 import numpy as np
 import osqp
 import scipy.sparse as sp
-
-from models.codegen import cache_dir
-from models.compile_cache import mark_used
+from wievle_ocp.models.codegen import cache_dir
+from wievle_ocp.models.compile_cache import mark_used
 
 #: -O3 for the step and OSQP: its QPs took 0.211-0.223 ms in nmpc-rt against 0.231-0.243 at
 #: -O2 (`wievle bench mpc --runs 3`, alternating, session 8), with bit-identical thrusts on
 #: every built-in MPC scenario (-std=c99 keeps GCC from contracting into FMAs, and nothing
-#: reassociates without -ffast-math). The CasADi maps at -O1 (:data:`models.codegen.CFLAGS`):
+#: reassociates without -ffast-math). The CasADi maps at -O1
+# (:data:`wievle_ocp.models.codegen.CFLAGS`):
 #: on the sub-step loop of the shooting map -O2 and -O3 were within the run-to-run spread
 #: (4-DOF 0.23 / 0.24 / 0.23 ms, 6-DOF 1.54 / 1.46 / 1.47 ms per 20 stages).
 #: No -ffast-math, no -march: the export must compute what the simulation computed.
@@ -234,14 +235,14 @@ def _model_files(problem: NativeProblem) -> dict[str, str]:
 
 
 def _glue_files() -> dict[str, str]:
-    folder = resources.files("controllers") / "native"
+    folder = resources.files("wievle_ocp.controllers") / "native"
     return {name: (folder / name).read_text() for name in GLUE_FILES}
 
 
 @lru_cache(maxsize=1)
 def daqp_files() -> dict[str, str]:
     """The vendored DAQP solver (``controllers/native/daqp``) by path inside its folder."""
-    root = resources.files("controllers") / "native" / "daqp"
+    root = resources.files("wievle_ocp.controllers") / "native" / "daqp"
     files = {name: (root / name).read_text() for name in ("LICENSE", "README.md")}
     for sub, suffix in (("src", ".c"), ("include", ".h")):
         for entry in sorted((root / sub).iterdir(), key=lambda e: e.name):

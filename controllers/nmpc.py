@@ -12,7 +12,7 @@ Optimal control problem over N steps of dt (direct multiple shooting, Bock & Pli
          s >= 0
 
 d_hat is the disturbance estimate and T_ref = T_hover - B4^-1 d_hat (in body axes) the
-thrust that cancels it (offset-free MPC, :mod:`controllers.disturbance`; d_hat = 0 and
+thrust that cancels it (offset-free MPC, :mod:`wievle_ocp.controllers.disturbance`; d_hat = 0 and
 T_ref = T_hover with the observer off). P is the discrete Riccati solution of the hover
 linearisation (Rawlings, Mayne & Diehl
 2017, sec. 2.5); e_N its error vector with the wrapped yaw. The residual 2 sin(e/2) equals
@@ -28,7 +28,7 @@ preset is stiff (quadratic drag 70.5 |v| v N on 2.27 kg; yaw drag 4.76 |r| r N m
 chosen so that h lambda_max <= 2 (RK4's real-axis limit is 2.79) at the velocity bounds,
 and those bounds (twice the speeds the thrusters can hold) keep every SQP iterate in that
 region. Sub-stepping was chosen over collocation: it keeps the QP in the plain
-(x, u) stage structure of :class:`controllers.linear_mpc.StageQP`, and the sub-steps only
+(x, u) stage structure of :class:`wievle_ocp.controllers.linear_mpc.StageQP`, and the sub-steps only
 cost CasADi function evaluations, done for all stages at once (``Function.map``).
 
 Solver: our own sequential quadratic programming loop rather than CasADi ``sqpmethod``.
@@ -43,7 +43,7 @@ same NLP (~110 ms warm). Each iteration of the loop (C, ``solve`` in
 2. a Gauss-Newton model of the cost (a weighted sum of squared residuals, Hessian
    J^T W J, always positive semi-definite, so every QP is convex; Bock 1983), exact in
    everything but the yaw residual's curvature;
-3. the sparse QP of :class:`~controllers.linear_mpc.StageQP` solved by OSQP's embedded
+3. the sparse QP of :class:`~wievle_ocp.controllers.linear_mpc.StageQP` solved by OSQP's embedded
    code: only q, l, u and the values of the Jacobian and Hessian blocks change (same
    sparsity);
 4. a full step (real-time iteration) or a backtracking line search on the L1 merit
@@ -60,7 +60,7 @@ moves the box; a line-search step from outside it would leave plans outside it);
 real-time iteration of Diehl, Bock & Schloeder (2005), which contracts along the closed loop
 because consecutive problems differ by one step. On a failed or late solve the controller
 applies the shifted previous plan, then the hover trim
-(:class:`~controllers.horizon.HorizonController`).
+(:class:`~wievle_ocp.controllers.horizon.HorizonController`).
 """
 
 from __future__ import annotations
@@ -69,9 +69,8 @@ import math
 from dataclasses import replace
 
 import numpy as np
-
-from controllers.horizon import N_THRUST, HorizonController
-from controllers.linear_mpc import (
+from wievle_ocp.controllers.horizon import N_THRUST, HorizonController
+from wievle_ocp.controllers.linear_mpc import (
     QPLayout,
     StageQP,
     environment_data,
@@ -79,14 +78,14 @@ from controllers.linear_mpc import (
     riccati_terminal,
     soft_rows,
 )
-from controllers.mpc_config import MPCConfig, load_mpc_config
-from controllers.native import NativeProblem, merge_data
-from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
-from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment
-from models.linearise import linearise
-from models.params import VehicleParams
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
+from wievle_ocp.controllers.native import NativeProblem, merge_data
+from wievle_ocp.controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.linearise import linearise
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 _YAW = {4: 3, 6: 5}                                 # psi inside the model state
 _VEL = {4: (4, 5, 6, 7), 6: (6, 7, 8, 9, 10, 11)}   # bounded velocities
@@ -126,7 +125,7 @@ class NonlinearMPC(HorizonController):
     nu_max : (4,) array
         Velocity bounds [m/s, rad/s] of the prediction.
 
-    See :class:`~controllers.horizon.HorizonController` for the statistics.
+    See :class:`~wievle_ocp.controllers.horizon.HorizonController` for the statistics.
     """
 
     def __init__(self, params: VehicleParams, config: MPCConfig | None = None,

@@ -1,17 +1,18 @@
 """The nonlinear MPC's optimal control problem written out in CasADi Opti and solved by IPOPT.
 
-The OCP of :mod:`controllers.nmpc`'s docstring for the 4-DOF prediction in open water
+The OCP of :mod:`wievle_ocp.controllers.nmpc`'s docstring for the 4-DOF prediction in open water
 with the disturbance observer off (d = 0, T_ref = the nominal hover trim, full thruster
 health, no thrust-rate cost or limit), stated here independently of the C step's SQP
 (``controllers/native/wievle_ctrl.c``): shooting map
-(:func:`controllers.prediction.shooting_map`), thrust box, hard velocity bounds, position,
+(:func:`wievle_ocp.controllers.prediction.shooting_map`), thrust box, hard velocity bounds,
+position,
 yaw residual 2 sin(e/2), velocity, Riccati terminal and effort costs. IPOPT (interior
 point, exact Hessian, filter line search; Waechter & Biegler 2006) solves it to its
 tolerance. The OCP is not convex, so IPOPT finds a local minimum; :meth:`ReferenceOCP.solve`
 solves each problem twice, from a cold start at hover and warm from the previous best
 solution shifted, and keeps the lower cost: the best local minimum found. It is the oracle
 of the SQP's converged plan (``tests/test_regressions.py``) and the yardstick of
-``wievle bench nlp`` (:mod:`studies.nlp_bench`). The soft depth and wall rows are left
+``wievle bench nlp`` (:mod:`wievle_ocp.studies.nlp_bench`). The soft depth and wall rows are left
 out: use it where they are inactive.
 
 :func:`governed_reference` and :func:`model_state` restate what the C step does to its
@@ -29,14 +30,13 @@ from functools import partial
 
 import casadi as ca
 import numpy as np
-
-from controllers.linear_mpc import REF_DEPTH_MARGIN_M, riccati_terminal
-from controllers.mpc_config import MPCConfig
-from controllers.prediction import N_THRUST, rk4_substeps, shooting_map, velocity_bounds
-from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment
-from models.params import VehicleParams
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.controllers.linear_mpc import REF_DEPTH_MARGIN_M, riccati_terminal
+from wievle_ocp.controllers.mpc_config import MPCConfig
+from wievle_ocp.controllers.prediction import N_THRUST, rk4_substeps, shooting_map, velocity_bounds
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 # IPOPT options of a warm start (Waechter & Biegler 2006, sec. 3.6): with the default
 # barrier parameter (0.1) and bound pushes (1e-2) IPOPT first moves a good start away from
@@ -56,7 +56,8 @@ class ReferenceSolution:
     plan : (N, 4) array
         Thrusts T_0..T_{N-1} [N].
     states : (N, 8) array
-        Predicted 4-DOF states x_1..x_N (DESIGN.md order: x y z psi u v w r).
+        Predicted 4-DOF states x_1..x_N (x y z psi u v w r: the state order of
+        docs/design.md, "Conventions").
     cost : float
         The OCP's cost at the solution.
     status : str
@@ -199,7 +200,7 @@ class ReferenceOCP:
         Parameters
         ----------
         x0 : (8,) array
-            4-DOF start (DESIGN.md order) [m, rad, m/s, rad/s].
+            4-DOF start (the state order of docs/design.md, "Conventions") [m, rad, m/s, rad/s].
         reference : (4,) array
             Pose reference [x, y, z, psi] (m, rad).
         plan : (N, 4) array
@@ -264,7 +265,7 @@ def governed_reference(x: np.ndarray, reference: np.ndarray, config: MPCConfig,
     Parameters
     ----------
     x : (12,) array
-        6-DOF state (DESIGN.md order) [m, rad, m/s, rad/s].
+        6-DOF state (the state order of docs/design.md, "Conventions") [m, rad, m/s, rad/s].
     reference : (4,) array
         Pose target [x, y, z, psi] (m, rad).
     config : MPCConfig
@@ -297,7 +298,7 @@ def model_state(x: np.ndarray, reference: np.ndarray, nu_max: np.ndarray) -> np.
     reference : (4,) array
         The governed reference (m, rad).
     nu_max : (4,) array
-        Velocity bounds [m/s, rad/s] (:func:`controllers.prediction.velocity_bounds`).
+        Velocity bounds [m/s, rad/s] (:func:`wievle_ocp.controllers.prediction.velocity_bounds`).
 
     Returns
     -------

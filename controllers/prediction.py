@@ -1,8 +1,8 @@
 """The prediction model the MPCs and the disturbance observer share: RK4 shooting map.
 
 One shooting interval of dt is ``substeps`` explicit RK4 steps of the fully submerged
-CasADi model (:func:`models.dynamics.state_derivative`, no current) with a constant
-external NED force and yaw moment d (:mod:`controllers.disturbance`; zero without the
+CasADi model (:func:`wievle_ocp.models.dynamics.state_derivative`, no current) with a constant
+external NED force and yaw moment d (:mod:`wievle_ocp.controllers.disturbance`; zero without the
 observer). The thesis preset is stiff (quadratic drag 70.5 |v| v N on 2.27 kg; yaw drag
 4.76 |r| r N m on 0.051 kg m^2), so the sub-steps are chosen from the largest damping rate
 at the prediction's velocity bounds (:func:`rk4_substeps`).
@@ -17,7 +17,7 @@ inside the MPC's C step) and compiles in 1.6 s. The 4-DOF map went from 0.55 to 
 the same measurement, and from 19 s to 0.5 s of GCC (docs/mpc.md, "Measured").
 
 The maps are built once per process for each vehicle and rate, like the velocity bounds;
-the MPCs run them as generated C (:mod:`controllers.native`).
+the MPCs run them as generated C (:mod:`wievle_ocp.controllers.native`).
 """
 
 from __future__ import annotations
@@ -27,12 +27,11 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-
-from models.authority import attainable_wrench
-from models.dynamics import state_derivative
-from models.integrators import rk4_step
-from models.params import VehicleParams
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.models.authority import attainable_wrench
+from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.integrators import rk4_step
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 N_THRUST = 4
 N_DISTURBANCE = 4
@@ -75,7 +74,7 @@ def rk4_substeps(params: VehicleParams, dt: float, nu_max: np.ndarray) -> int:
 def shooting_map(params: VehicleParams, dof: int, dt: float, substeps: int, N: int
                  ) -> tuple[ca.Function, ca.Function]:
     """The shooting map F at N stages at once, alone and with its Jacobians (interpreted:
-    the nonlinear MPC generates them into its C step, :mod:`controllers.native`).
+    the nonlinear MPC generates them into its C step, :mod:`wievle_ocp.controllers.native`).
 
     F is ``substeps`` RK4 steps of dt / substeps (:func:`rk4_substep`), and its Jacobians
     are propagated through the same sub-steps (:func:`sensitivity_substep`): the generated

@@ -13,15 +13,16 @@ the data sheet's figures (SI); its class says, in one place:
 - ``observes``: the 6-DOF state indices it measures (docs/design.md, Conventions: x, y, z
   0-2, phi, theta, psi 3-5, u, v, w 6-8, p, q, r 9-11); :meth:`output_rows` builds the
   observability analysis's rows of C from them, and a sensor of body velocities makes the
-  filter use its velocity-aided error form (:func:`estimation.ekf.velocity_aided`);
+  filter use its velocity-aided error form (:func:`wievle_ocp.estimation.ekf.velocity_aided`);
 - ``rate_hz`` and :meth:`noise_covariance`: its sample rate and the R the filter uses;
 - :meth:`sampler`: the seeded, stateful model that turns true states into readings (its
   ``measure(states, t, seabed_depth_m) -> (values (j, dim), valid (j,) or None)``);
 - :meth:`h`: the measurement model h(x) of the filter's nominal state and its Jacobian
-  (dim, 17) with respect to the error state (:mod:`estimation.error_state`).
+  (dim, 17) with respect to the error state (:mod:`wievle_ocp.estimation.error_state`).
 
-Registering it (:func:`register`) is all it takes for :class:`~estimation.sensors.SensorRig`
-to sample it, :class:`~estimation.ekf.InsEkf` to gate and fuse it, the scenario's
+Registering it (:func:`register`) is all it takes for
+:class:`~wievle_ocp.estimation.sensors.SensorRig`
+to sample it, :class:`~wievle_ocp.estimation.ekf.InsEkf` to gate and fuse it, the scenario's
 ``[[sensor_fault]]`` and ``[failsafe] sensors`` to name it and the studies to count its
 rows and NIS. What it cannot add by itself is a state of its own in the filter (a bias the
 filter should estimate, like the depth offset and the compass bias): that is a new
@@ -34,8 +35,7 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
-
-from models.validation import InputError
+from wievle_ocp.models.validation import InputError
 
 BODY_VELOCITY = (6, 7, 8)   # u, v, w in the 6-DOF state
 N_STATES_6DOF = 12
@@ -77,7 +77,7 @@ class AidingSensor(ABC):
 
     @abstractmethod
     def h(self, nav: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted measurement (dim,) of a :class:`~estimation.ekf.NavState` and its
+        """Predicted measurement (dim,) of a :class:`~wievle_ocp.estimation.ekf.NavState` and its
         Jacobian (dim, 17) with respect to the error state."""
 
     @abstractmethod
@@ -93,7 +93,8 @@ class AidingSensor(ABC):
 S = TypeVar("S", bound=AidingSensor)
 
 # The registry: name -> the sensor with its default figures, in registration order (which
-# is also the order of the sensors' random streams, :class:`estimation.sensors.SensorRig`).
+# is also the order of the sensors' random streams,
+# :class:`wievle_ocp.estimation.sensors.SensorRig`).
 AIDING_SENSORS: dict[str, AidingSensor] = {}
 
 

@@ -15,7 +15,7 @@
     seabed_depth_m = 15.0             # flat seabed under the DVL [m]
 
 This module depends on nothing in the harness, so scenario loading can validate the entry
-(of ``models/`` it uses only the leaf :mod:`models.validation`).
+(of ``models/`` it uses only the leaf :mod:`wievle_ocp.models.validation`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from estimation.sensors import GPS_CONDITIONS, IMU_PRESETS, SUITES, SensorSpecs
-from models.validation import Fields, InputError
+from wievle_ocp.estimation.sensors import GPS_CONDITIONS, IMU_PRESETS, SUITES, SensorSpecs
+from wievle_ocp.models.validation import Fields, InputError
 
 ESTIMATORS = ("truth", "ekf")
 

@@ -114,12 +114,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.special import gammaincinv
-
-from estimation.aiding import BODY_VELOCITY
-from estimation.error_state import BA_, BC_, BD_, BG_, N_ERROR, P_, TH_, V_
-from estimation.geometry import rot_to_euler, rot_to_quat, tilt_heading_exp, tilt_heading_log
-from estimation.sensors import SensorSpecs
-from models.rotations import body_to_ned, skew, wrap_angle
+from wievle_ocp.estimation.aiding import BODY_VELOCITY
+from wievle_ocp.estimation.error_state import BA_, BC_, BD_, BG_, N_ERROR, P_, TH_, V_
+from wievle_ocp.estimation.geometry import (
+    rot_to_euler,
+    rot_to_quat,
+    tilt_heading_exp,
+    tilt_heading_log,
+)
+from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.models.rotations import body_to_ned, skew, wrap_angle
 
 _I3 = np.eye(3)
 
@@ -447,7 +451,8 @@ class InsEkf:
     kf : filterpy.kalman.ExtendedKalmanFilter
         Its ``x`` is the error state (zero between updates), ``P`` the covariance.
     aiding : dict
-        Sensor name -> its :class:`~estimation.aiding.AidingSensor` (``specs.aiding``): the
+        Sensor name -> its :class:`~wievle_ocp.estimation.aiding.AidingSensor` (``specs.aiding``):
+        the
         measurement model, noise and dimension the filter gates and fuses it with.
     sensors : dict of SensorLog
         Accepted / rejected counts and NIS per sensor.

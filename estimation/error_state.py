@@ -1,7 +1,7 @@
 """The error state of the navigation filter: its 17 components and where each one sits.
 
-One definition for the filter (:mod:`estimation.ekf`, whose module docstring defines each
-error) and for the sensors' measurement Jacobians (:mod:`estimation.sensors`)::
+One definition for the filter (:mod:`wievle_ocp.estimation.ekf`, whose module docstring defines each
+error) and for the sensors' measurement Jacobians (:mod:`wievle_ocp.estimation.sensors`)::
 
     dp (0:3)  dv (3:6)  dth (6:9)  dba (9:12)  dbg (12:15)  dbd (15)  dbc (16)
 

@@ -6,7 +6,8 @@ eq. 2.18). Rotation vectors use the exponential map ``Exp(a) = I + sin|a| S(u) +
 (1 - cos|a|) S(u)^2``, u = a / |a| (Rodrigues; Groves 2013 eq. 2.39).
 
 The Euler-angle rotation, the yaw rotation and angle wrapping are defined once, in
-:mod:`models.rotations`; this module adds what only the filter needs (the exponential map,
+:mod:`wievle_ocp.models.rotations`; this module adds what only the filter needs (the exponential
+map,
 its tilt/heading split, quaternions), in NumPy for the per-sample arithmetic, where a
 CasADi call would cost more than the arithmetic itself.
 """
@@ -14,8 +15,7 @@ CasADi call would cost more than the arithmetic itself.
 from __future__ import annotations
 
 import numpy as np
-
-from models.rotations import rot_z, skew
+from wievle_ocp.models.rotations import rot_z, skew
 
 _SMALL = 1e-9
 

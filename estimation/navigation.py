@@ -14,8 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from estimation.ekf import (
+from wievle_ocp.estimation.ekf import (
     DEFAULT_TUNING,
     N_ERROR,
     DivergenceEvent,
@@ -25,9 +24,9 @@ from estimation.ekf import (
     initial_covariance,
     velocity_aided,
 )
-from estimation.sensor_faults import SensorFault, SensorFaultInjector, SensorMonitor
-from estimation.sensors import SensorRig, SensorSpecs
-from models.rotations import body_to_ned
+from wievle_ocp.estimation.sensor_faults import SensorFault, SensorFaultInjector, SensorMonitor
+from wievle_ocp.estimation.sensors import SensorRig, SensorSpecs
+from wievle_ocp.models.rotations import body_to_ned
 
 
 def initial_nav(x0: np.ndarray, P0: np.ndarray, rng: np.random.Generator,
@@ -61,7 +60,7 @@ class Navigator:
     tuning : FilterTuning, optional
     faults : sequence of SensorFault, optional
         Sensor faults injected into the aiding measurements
-        (:mod:`estimation.sensor_faults`).
+        (:mod:`wievle_ocp.estimation.sensor_faults`).
 
     Attributes
     ----------
@@ -116,7 +115,7 @@ class NavRun:
     t : (L,) array
         Log times [s].
     error : (L, 17) array
-        Truth minus estimate in the error-state convention of :mod:`estimation.ekf`.
+        Truth minus estimate in the error-state convention of :mod:`wievle_ocp.estimation.ekf`.
     sigma : (L, 17) array
         Square roots of the diagonal of P.
     nees : (L,) array
@@ -128,7 +127,7 @@ class NavRun:
         Covariance eigenvalue repairs.
     screened : dict
         With sensor faults: ``non_finite`` (sensor -> readings rejected before the filter)
-        and ``events`` (:class:`~estimation.sensor_faults.SensorEvent`); else empty.
+        and ``events`` (:class:`~wievle_ocp.estimation.sensor_faults.SensorEvent`); else empty.
     """
 
     t: np.ndarray
@@ -155,7 +154,8 @@ def run_navigation(states: np.ndarray, dt: float, specs: SensorSpecs, seed: int,
         IMU interval [s].
     specs, seed, g, filter_specs, perturb_initial, tuning, faults
         As for :class:`Navigator`; with faults, the readings are screened by a
-        :class:`~estimation.sensor_faults.SensorMonitor` (its counts in ``NavRun.screened``).
+        :class:`~wievle_ocp.estimation.sensor_faults.SensorMonitor` (its counts in
+        ``NavRun.screened``).
     log_every : int
         Log every this many IMU samples (100: 1 Hz at 100 Hz).
 

@@ -14,8 +14,8 @@ A scenario describes the faults in ``[[sensor_fault]]`` tables::
     probability = 0.1     # outliers only
 
 :class:`SensorFaultInjector` applies them to the measurements of a :class:`SensorRig`
-(:mod:`estimation.sensors`); :class:`SensorMonitor` is what the navigation computer does
-about it before the EKF sees a measurement (:class:`estimation.navigation.Navigator`):
+(:mod:`wievle_ocp.estimation.sensors`); :class:`SensorMonitor` is what the navigation computer does
+about it before the EKF sees a measurement (:class:`wievle_ocp.estimation.navigation.Navigator`):
 
 - a non-finite reading is rejected and counted (never given to the filter: its NIS is NaN,
   and four in a row would count as the filter's divergence and inflate P by 2^60);
@@ -40,11 +40,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from estimation.aiding import AIDING_SENSORS
-from estimation.sensors import SensorSpecs
-from models.rotations import wrap_angle
-from models.validation import Fields, InputError
+from wievle_ocp.estimation.aiding import AIDING_SENSORS
+from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.models.rotations import wrap_angle
+from wievle_ocp.models.validation import Fields, InputError
 
 FAULT_KINDS = ("dropout", "frozen", "nan", "step", "outliers")
 SIZED = ("step", "outliers")
@@ -64,7 +63,7 @@ class SensorFault:
     Attributes
     ----------
     sensor : str
-        A registered aiding sensor (``estimation.aiding.AIDING_SENSORS``).
+        A registered aiding sensor (``wievle_ocp.estimation.aiding.AIDING_SENSORS``).
     kind : str
         One of ``FAULT_KINDS``.
     at, duration : float

@@ -3,9 +3,10 @@
 Every sensor is a frozen ``*Spec`` dataclass (what the datasheet says, SI units) and a
 small stateful class that turns true states into measurements with randomness from its own
 :class:`numpy.random.SeedSequence` child. The aiding sensors' specs are
-:class:`~estimation.aiding.AidingSensor` objects: each also holds its measurement model for
+:class:`~wievle_ocp.estimation.aiding.AidingSensor` objects: each also holds its measurement model
+for
 the filter (``h``), what it observes and its noise, and is registered in
-:data:`~estimation.aiding.AIDING_SENSORS`, which :class:`SensorRig`, the filter and the
+:data:`~wievle_ocp.estimation.aiding.AIDING_SENSORS`, which :class:`SensorRig`, the filter and the
 studies iterate over. :class:`SensorRig` owns one of each and samples them on the IMU
 clock, so the same seed gives the same IMU noise whichever aiding sensors a suite uses
 (common random numbers: suites are compared on the same noise).
@@ -14,7 +15,7 @@ The IMU is an *integrating* IMU: per sample interval it reports the angle increm
 ``dtheta`` [rad] and the velocity increment ``dvel`` [m/s] (the ADIS16495's delta-angle /
 delta-velocity outputs; the ICM-20602's 1 kHz samples averaged over the interval by the
 autopilot's FIFO read). The true increments are built from consecutive true states so that
-the strapdown mechanisation of :mod:`estimation.ekf` reproduces the true attitude and
+the strapdown mechanisation of :mod:`wievle_ocp.estimation.ekf` reproduces the true attitude and
 velocity exactly when the sensors are ideal::
 
     dtheta = Log(R_k^T R_k+1)                          (body-frame rotation increment)
@@ -55,12 +56,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
-
-from estimation.aiding import AIDING_SENSORS, AidingSensor, register
-from estimation.error_state import BC_, BD_, N_ERROR, TH_, V_
-from estimation.geometry import rot_exp, rot_log
-from models.rotations import body_to_ned, skew, wrap_angle
-from models.validation import Fields, InputError
+from wievle_ocp.estimation.aiding import AIDING_SENSORS, AidingSensor, register
+from wievle_ocp.estimation.error_state import BC_, BD_, N_ERROR, TH_, V_
+from wievle_ocp.estimation.geometry import rot_exp, rot_log
+from wievle_ocp.models.rotations import body_to_ned, skew, wrap_angle
+from wievle_ocp.models.validation import Fields, InputError
 
 DEG = math.pi / 180.0
 DEG_PER_H = DEG / 3600.0
@@ -498,7 +498,7 @@ class SensorSpecs:
         Depth of the flat seabed the DVL tracks [m].
     aiding : tuple of AidingSensor
         Every aiding sensor of the run with its figures (default: the registered ones,
-        :data:`estimation.aiding.AIDING_SENSORS`); they all exist and draw their errors
+        :data:`wievle_ocp.estimation.aiding.AIDING_SENSORS`); they all exist and draw their errors
         whichever the suite. ``specs.<name>`` is the one named so (``specs.dvl``);
         :meth:`with_sensor` changes one.
     """
@@ -800,7 +800,8 @@ class SensorRig:
         Aiding sensor name -> its model (:meth:`AidingSensor.sampler`), e.g.
         ``sensors["depth"].offset``.
     init_rng : numpy.random.Generator
-        Stream for the filter's initial error (:func:`estimation.navigation.initial_nav`).
+        Stream for the filter's initial error
+        (:func:`wievle_ocp.estimation.navigation.initial_nav`).
     """
 
     def __init__(self, specs: SensorSpecs, dt: float, seed: int, g: float) -> None:

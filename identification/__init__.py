@@ -5,14 +5,14 @@ A package of its own, above ``models/`` and ``estimation/`` (it imports both: th
 model and the sensor specs that weigh the measurements) and below the CLI, like
 ``studies/``: it is a design tool that fits a preset, not part of the vehicle model.
 
-- :mod:`identification.model`: the equations of motion with chosen parameters as CasADi
+- :mod:`wievle_ocp.identification.model`: the equations of motion with chosen parameters as CasADi
   symbols;
-- :mod:`identification.logs`: reading (CSV/NPZ), cleaning, segments, measurement noise;
-- :mod:`identification.tlog`: MAVLink ``.tlog`` export and import (pymavlink);
-- :mod:`identification.estimate`: multiple-shooting least squares on IPOPT, Fisher
+- :mod:`wievle_ocp.identification.logs`: reading (CSV/NPZ), cleaning, segments, measurement noise;
+- :mod:`wievle_ocp.identification.tlog`: MAVLink ``.tlog`` export and import (pymavlink);
+- :mod:`wievle_ocp.identification.estimate`: multiple-shooting least squares on IPOPT, Fisher
   information, identifiability, replay;
-- :mod:`identification.excite`: experiment design (``wievle excite``), a D-optimal
+- :mod:`wievle_ocp.identification.excite`: experiment design (``wievle excite``), a D-optimal
   closed-loop multisine;
-- :mod:`identification.toml_text`: TOML text of the files the design tools write;
-- :mod:`identification.command`: the commands and their report files.
+- :mod:`wievle_ocp.identification.toml_text`: TOML text of the files the design tools write;
+- :mod:`wievle_ocp.identification.command`: the commands and their report files.
 """

@@ -16,10 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from estimation.sensors import IMU_PRESETS, SensorSpecs
-from identification.estimate import Z95, Estimate, IdentifySettings, identify, replay
-from identification.logs import (
+from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
+from wievle_ocp.identification.estimate import Z95, Estimate, IdentifySettings, identify, replay
+from wievle_ocp.identification.logs import (
     CHANNELS,
     FlightLog,
     MeasurementNoise,
@@ -27,9 +26,9 @@ from identification.logs import (
     read_log,
     sample_rate_hz,
 )
-from identification.model import parse_fit, with_values
-from identification.toml_text import toml_value
-from models.params import VehicleParams, load_params
+from wievle_ocp.identification.model import parse_fit, with_values
+from wievle_ocp.identification.toml_text import toml_value
+from wievle_ocp.models.params import VehicleParams, load_params
 
 _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
 
@@ -179,9 +178,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``wievle identify`` and ``wievle excite`` (:mod:`identification.excite`)
+    """Register ``wievle identify`` and ``wievle excite`` (:mod:`wievle_ocp.identification.excite`)
     on the CLI's subparsers."""
-    from identification.excite import add_parser as add_excite_parser
+    from wievle_ocp.identification.excite import add_parser as add_excite_parser
 
     add_excite_parser(sub)
     p = sub.add_parser("identify", help="fit preset parameters to flight logs")

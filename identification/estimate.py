@@ -1,10 +1,10 @@
 """Multiple-shooting least-squares estimation of vehicle parameters from flight logs.
 
 Problem (weighted output-error least squares, direct multiple shooting, Bock & Plitt
-1984): each log segment (:func:`identification.logs.segments`) is cut into shooting
+1984): each log segment (:func:`wievle_ocp.identification.logs.segments`) is cut into shooting
 intervals of ``steps_per_interval`` log samples; the state at the start of every interval
 is a decision variable s_j, and inside an interval the model
-(:func:`identification.model.state_derivative`) is integrated by one RK4 step per log
+(:func:`wievle_ocp.identification.model.state_derivative`) is integrated by one RK4 step per log
 sample with the logged thrust target held over the sample (zero-order hold, as the harness
 and an autopilot apply it). With theta the fitted parameters (scaled by their preset
 magnitude)::
@@ -12,7 +12,8 @@ magnitude)::
     min  1/2 sum_k (y_k - C s(t_k))^T W (y_k - C s(t_k)) + 1/2 |(theta - theta_0) / sigma_p|^2
     s.t. Phi(s_j, u_j, theta) - s_{j+1} = 0  (continuity)   theta_low <= theta <= theta_high
 
-W = diag(1 / sigma^2) from the sensor specs (:class:`identification.logs.MeasurementNoise`),
+W = diag(1 / sigma^2) from the sensor specs
+(:class:`wievle_ocp.identification.logs.MeasurementNoise`),
 missing samples weigh zero. The weak prior (sigma_p = ``prior_sigma`` x the parameter's
 scale) only keeps a direction the data cannot see at the preset's value; it is left out of
 the information matrix below. Solved with IPOPT (CasADi ``nlpsol("ipopt")``, exact
@@ -38,16 +39,15 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-
-from identification.logs import CHANNELS, FlightLog, segments
-from identification.model import (
+from wievle_ocp.identification.logs import CHANNELS, FlightLog, segments
+from wievle_ocp.identification.model import (
     N_STATE,
     FitParameter,
     SymbolicVehicle,
     rk4_step_function,
 )
-from models.output_layer import thrust_curve
-from models.params import VehicleParams
+from wievle_ocp.models.output_layer import thrust_curve
+from wievle_ocp.models.params import VehicleParams
 
 N_Y = len(CHANNELS)
 Z95 = 1.959963984540054
@@ -220,7 +220,7 @@ def identify(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePara
     params : VehicleParams
         The preset: the model, the starting point and every parameter not fitted.
     fit : tuple of FitParameter
-        From :func:`identification.model.parse_fit`.
+        From :func:`wievle_ocp.identification.model.parse_fit`.
     settings : IdentifySettings
 
     Returns
@@ -316,7 +316,7 @@ def expected_information(logs: list[FlightLog], noise: list[np.ndarray],
                          params: VehicleParams, fit: tuple[FitParameter, ...],
                          settings: IdentifySettings = IdentifySettings()) -> np.ndarray:
     """Fisher information [SI] that noise-free logs would carry about ``fit`` (experiment
-    design, :mod:`identification.excite`).
+    design, :mod:`wievle_ocp.identification.excite`).
 
     The information :func:`identify` reports, F = J^T W J with the segments' initial states
     eliminated (:func:`_information`), evaluated at the preset's values and at the logged

@@ -25,11 +25,13 @@ piecewise-constant reference a scenario and an autopilot's waypoint queue both t
 
 **Criterion.** D-optimality (Goodwin & Payne 1977, Dynamic System Identification, ch. 6):
 maximise log det of the scaled Fisher information of the fitted parameters plus the
-estimator's prior (:func:`identification.estimate.log_det_criterion`). The information is
-the one ``wievle identify`` computes (:func:`identification.estimate.expected_information`,
+estimator's prior (:func:`wievle_ocp.identification.estimate.log_det_criterion`). The information is
+the one ``wievle identify`` computes
+(:func:`wievle_ocp.identification.estimate.expected_information`,
 the linearised sensitivities of the multiple-shooting output-error problem) on the
 noise-free closed-loop simulation of the design with the preset, weighted by the sensor
-noise of the IMU preset, depth sensor and DVL (:class:`identification.logs.MeasurementNoise`).
+noise of the IMU preset, depth sensor and DVL
+(:class:`wievle_ocp.identification.logs.MeasurementNoise`).
 
 **Constraints,** checked by simulating every candidate: the hull stays inside the pool
 box (clearance >= 0 from every wall), the centre within the depth band, and every thrust
@@ -59,21 +61,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from controllers import controller_names
-from estimation.sensors import IMU_PRESETS, SensorSpecs
-from identification.estimate import (
+from wievle_ocp.controllers import controller_names
+from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
+from wievle_ocp.identification.estimate import (
     Z95,
     IdentifySettings,
     covariance,
     expected_information,
     log_det_criterion,
 )
-from identification.logs import CHANNELS, MeasurementNoise, sample_rate_hz, table_log
-from identification.model import parse_fit
-from identification.toml_text import toml_value
-from models.params import VehicleParams, load_params
-from models.validation import InputError
+from wievle_ocp.identification.logs import CHANNELS, MeasurementNoise, sample_rate_hz, table_log
+from wievle_ocp.identification.model import parse_fit
+from wievle_ocp.identification.toml_text import toml_value
+from wievle_ocp.models.params import VehicleParams, load_params
+from wievle_ocp.models.validation import InputError
 
 AXES = ("x", "y", "z", "yaw")
 AXIS_UNITS = ("m", "m", "m", "deg")

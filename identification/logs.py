@@ -11,7 +11,7 @@ and body rates (the gyro). Three formats are read:
   (``source="estimate"``, what an autopilot logs). A simulated log holds the true states;
   :func:`add_noise` gives them the sensors' white noise, so that a simulated run looks
   like a measured one.
-- MAVLink ``.tlog`` (:mod:`identification.tlog`).
+- MAVLink ``.tlog`` (:mod:`wievle_ocp.identification.tlog`).
 
 Cleaning: samples are sorted by time (a stable sort), repeated timestamps keep their first
 sample, and :func:`segments` splits the log at gaps (an interval longer than 1.5 times the
@@ -30,11 +30,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-
-from estimation.sensors import SensorSpecs
-from models.output_layer import OutputLayer
-from models.params import VehicleParams
-from models.validation import InputError
+from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.models.output_layer import OutputLayer
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.validation import InputError
 
 CHANNELS = ("z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 SURFACE_MARGIN_M = 0.05
@@ -123,7 +122,7 @@ def segments(log: FlightLog, radius_m: float) -> list[tuple[int, int]]:
 class MeasurementNoise:
     """White measurement noise per channel, 1 sigma, at the log's sample rate (SI).
 
-    Built by :meth:`from_specs` from :mod:`estimation.sensors`: depth from the Bar30
+    Built by :meth:`from_specs` from :mod:`wievle_ocp.estimation.sensors`: depth from the Bar30
     spec (noise and quantisation, ``DepthSpec.variance``), yaw from the compass, body
     velocity from the DVL, body rates from the gyro's noise density N as N sqrt(f_s) (white
     noise of density N sampled at f_s), roll and pitch ``ATTITUDE_NOISE_RAD`` (ASSUMED).
@@ -254,7 +253,7 @@ def read_log(path: str | Path, params: VehicleParams, source: str = "truth") -> 
     if not path.is_file():
         raise LogError(f"{path}: no such file")
     if path.suffix == ".tlog":
-        from identification.tlog import read_tlog
+        from wievle_ocp.identification.tlog import read_tlog
 
         return read_tlog(path, params)
     if path.suffix in (".csv", ".npz"):

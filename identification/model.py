@@ -1,12 +1,12 @@
 """The WIEVLE's equations of motion with chosen parameters as CasADi symbols.
 
-:func:`models.dynamics.state_derivative` cannot take symbolic parameters: the derived
-matrices of :class:`models.params.VehicleParams` (``M_RB``, ``M``) are filled into NumPy
+:func:`wievle_ocp.models.dynamics.state_derivative` cannot take symbolic parameters: the derived
+matrices of :class:`wievle_ocp.models.params.VehicleParams` (``M_RB``, ``M``) are filled into NumPy
 float arrays and ``M`` is inverted with ``numpy.linalg.inv``. This module rebuilds the same
 right-hand side (Fossen 2021 eq. 10.1 without current, fully submerged, as documented in
-:mod:`models.dynamics`) from a lookup that returns either the preset's number or a CasADi
+:mod:`wievle_ocp.models.dynamics`) from a lookup that returns either the preset's number or a CasADi
 symbol for each fitted entry; ``tests/test_identification.py`` checks that with no symbols
-it equals ``models.dynamics.state_derivative`` to rounding.
+it equals ``wievle_ocp.models.dynamics.state_derivative`` to rounding.
 
 The identification state (:data:`STATE_NAMES`) drops the horizontal position (x, y do not
 enter the dynamics without a current or walls) and appends the four thrusts the thrusters
@@ -24,17 +24,16 @@ from dataclasses import dataclass, fields, replace
 
 import casadi as ca
 import numpy as np
-
-from models.dynamics import coriolis_from_mass
-from models.kinematics import euler_rate_matrix, rotation_matrix, skew
-from models.params import VehicleParams
-from models.rotations import down_in_body
-from models.thrusters import thruster_geometry
-from models.validation import InputError
+from wievle_ocp.models.dynamics import coriolis_from_mass
+from wievle_ocp.models.kinematics import euler_rate_matrix, rotation_matrix, skew
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import down_in_body
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.validation import InputError
 
 STATE_NAMES = ("z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
                "T1", "T2", "T3", "T4")
-# Rows of the 6-DOF state x (models.dynamics.STATE_NAMES_6DOF) in STATE_NAMES[:10].
+# Rows of the 6-DOF state x (wievle_ocp.models.dynamics.STATE_NAMES_6DOF) in STATE_NAMES[:10].
 IN_6DOF = (2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
 N_STATE = len(STATE_NAMES)
 
@@ -216,7 +215,7 @@ class SymbolicVehicle:
         return ca.DM(B0) + self.get("thrusters.reaction_torque_m") * ca.DM(B1 - B0)
 
 
-_DRAG_EPS = 1e-9   # as models.dynamics._DRAG_EPS
+_DRAG_EPS = 1e-9   # as wievle_ocp.models.dynamics._DRAG_EPS
 
 
 def _smooth_norm(v: ca.SX) -> ca.SX:
@@ -226,7 +225,8 @@ def _smooth_norm(v: ca.SX) -> ca.SX:
 def rigid_body_derivative(veh: SymbolicVehicle, x6: ca.SX, thrust: ca.SX) -> ca.SX:
     """x_dot of the 6-DOF state (12,) for thrusts T (4,) [N], no current, submerged.
 
-    The terms of :func:`models.dynamics.generalized_force`: B T - C_RB(nu) nu - C_A(nu) nu
+    The terms of :func:`wievle_ocp.models.dynamics.generalized_force`: B T - C_RB(nu) nu - C_A(nu)
+    nu
     - D(nu) nu - g(eta) (Fossen 2021 eq. 10.1 with Theorem 3.2 for the Coriolis terms, thesis
     eqs. 15-16 for the drag along the velocity vector, eq. 4.6 for g), solved for nu_dot;
     eta_dot = J(eta) nu (Fossen 2021 eq. 2.40).

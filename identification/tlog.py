@@ -35,11 +35,10 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
-
-from identification.logs import FlightLog, LogError, clean
-from models.dynamics import STATE_NAMES_6DOF
-from models.params import VehicleParams
-from models.rotations import body_to_ned
+from wievle_ocp.identification.logs import FlightLog, LogError, clean
+from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import body_to_ned
 
 SURFACE_PRESSURE_PA = 101325.0   # ASSUMED: the pressure the depth sensor was tared at
 START_US = 1_700_000_000_000_000  # tlog arrival time of t = 0 (2023-11-14 22:13 UTC)

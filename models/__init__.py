@@ -1,15 +1,15 @@
 """Vehicle models: parameters, kinematics, CasADi dynamics, thrusters and output layer."""
 
-from models.dynamics import (
+from wievle_ocp.models.dynamics import (
     DOF4_IN_DOF6,
     STATE_NAMES_4DOF,
     STATE_NAMES_6DOF,
     dynamics,
     state_derivative,
 )
-from models.output_layer import OutputLayer, ThrustCurve, thrust_curve
-from models.params import ParameterError, VehicleParams, load_params, preset_names
-from models.thrusters import ThrusterGeometry, thruster_geometry
+from wievle_ocp.models.output_layer import OutputLayer, ThrustCurve, thrust_curve
+from wievle_ocp.models.params import ParameterError, VehicleParams, load_params, preset_names
+from wievle_ocp.models.thrusters import ThrusterGeometry, thruster_geometry
 
 __all__ = [
     "DOF4_IN_DOF6",

@@ -21,11 +21,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm, null_space
-
-from models.dynamics import state_derivative
-from models.linearise import LinearModel
-from models.params import VehicleParams
-from models.rotations import down_in_body
+from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.linearise import LinearModel
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import down_in_body
 
 RANK_RTOL = 1e-9
 # Eigenvalues closer than this (relative to ||A||) are one mode; real parts within it of
@@ -309,7 +308,7 @@ def observability(model: LinearModel, outputs: Mapping[str, np.ndarray]
     outputs : mapping
         Sensor name -> its rows (k, n) of the linearised output matrix C on the model's
         state (:func:`imu_output_matrix` for the IMU; the aiding sensors' rows come from
-        their definitions in ``estimation.aiding``, which the controllability study
+        their definitions in ``wievle_ocp.estimation.aiding``, which the controllability study
         passes in: this layer knows no sensor).
 
     Raises

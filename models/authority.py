@@ -2,7 +2,8 @@
 
 The extra wrench available around trim thrust T0 is the polytope (a zonotope)
 {B4 (T - T0) : T_REV <= T <= T_FWD}; its extent along a direction is a small LP
-(:func:`models.allocation.max_wrench`). Through the drag law each force maps to the steady
+(:func:`wievle_ocp.models.allocation.max_wrench`). Through the drag law each force maps to the
+steady
 speed it can hold.
 """
 
@@ -11,13 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-
-from models.allocation import max_wrench
-from models.analysis import controllability
-from models.linearise import linearise
-from models.params import VehicleParams
-from models.thrusters import thruster_geometry
-from models.trim import HOVER_DEPTH_M, TrimResult, trim
+from wievle_ocp.models.allocation import max_wrench
+from wievle_ocp.models.analysis import controllability
+from wievle_ocp.models.linearise import linearise
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.trim import HOVER_DEPTH_M, TrimResult, trim
 
 # Directions in wrench space [X, Y, Z, N]; body z is down, so "heave_up" is -Z.
 AXIS_DIRECTIONS = {
@@ -66,7 +66,8 @@ def steady_speed(gain_quadratic: float, gain_linear: float, force: float,
 
 
 def attainable_wrench(params: VehicleParams, point: TrimResult) -> AttainableWrench:
-    """Attainable extra wrench at a trim point (hover by default: :func:`models.trim.trim`)."""
+    """Attainable extra wrench at a trim point (hover by default:
+    :func:`wievle_ocp.models.trim.trim`)."""
     B4 = thruster_geometry(params).B4
     lo, hi = _box_around(params, point)
     alone = {name: max(0.0, max_wrench(B4, lo, hi, d)) for name, d in AXIS_DIRECTIONS.items()}

@@ -1,6 +1,7 @@
 """The compile cache on disk: what is in it, and pruning what has not been used.
 
-Every compiled artefact lives under :func:`models.codegen.cache_dir` (``$WIEVLE_CACHE_DIR``,
+Every compiled artefact lives under :func:`wievle_ocp.models.codegen.cache_dir`
+(``$WIEVLE_CACHE_DIR``,
 default ``~/.cache/wievle-ocp``), named by a hash of what it was built from, so nothing in
 it is ever stale, only unused: a tuning run that tries 200 MPC weightings leaves 200 step
 libraries of about 5 MB. Each use of an entry touches its modification time
@@ -9,11 +10,12 @@ used entries can go first.
 
 Entries (one line each in ``wievle cache``):
 
-- ``library``: an MPC step library ``wvctrl_<key>.so`` (:mod:`controllers.native`);
+- ``library``: an MPC step library ``wvctrl_<key>.so`` (:mod:`wievle_ocp.controllers.native`);
 - ``object``: an object file in ``objects/`` (one per source text: OSQP's, DAQP's, a
   shooting map's, a step's);
 - ``model code``: a folder of CasADi-generated C in ``model-src/``;
-- ``function``: another shared library, a Function compiled by :func:`models.codegen.compiled`;
+- ``function``: another shared library, a Function compiled by
+:func:`wievle_ocp.models.codegen.compiled`;
 - ``unfinished``: a temporary folder a build left behind when it was killed.
 
 Removing an entry is always safe for the results: it is rebuilt, identically, when next

@@ -9,7 +9,7 @@ nu_c_dot = [-S(omega) R^T v_c; 0], so that
 
     M nu_dot = B T - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta) + M_A nu_c_dot.
 
-Kinematics: eta_dot = J(eta) nu (:mod:`models.kinematics`).
+Kinematics: eta_dot = J(eta) nu (:mod:`wievle_ocp.models.kinematics`).
 
 State vectors (docs/design.md, Conventions): 6-DOF
 ``x = [x, y, z, phi, theta, psi, u, v, w, p, q, r]``; 4-DOF ``x = [x, y, z, psi, u, v, w, r]``
@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-
-from models.kinematics import euler_rate_matrix, rotation_matrix, skew
-from models.params import VehicleParams
-from models.rotations import down_in_body
-from models.thrusters import thruster_geometry
+from wievle_ocp.models.kinematics import euler_rate_matrix, rotation_matrix, skew
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import down_in_body
+from wievle_ocp.models.thrusters import thruster_geometry
 
 STATE_NAMES_6DOF = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 STATE_NAMES_4DOF = ("x", "y", "z", "psi", "u", "v", "w", "r")

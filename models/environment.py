@@ -23,8 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from models.validation import Fields, InputError
+from wievle_ocp.models.validation import Fields, InputError
 
 
 @dataclass(frozen=True)

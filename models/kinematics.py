@@ -10,12 +10,12 @@ import casadi as ca
 import numpy as np
 
 # skew, S(a) b = a x b (Fossen 2021 eq. 2.9), is defined with the rotations.
-from models.rotations import body_to_ned, skew  # noqa: F401
+from wievle_ocp.models.rotations import body_to_ned, skew  # noqa: F401
 
 
 def rotation_matrix(phi: ca.SX, theta: ca.SX, psi: ca.SX) -> ca.SX:
     """R_b^n(Theta): body {B} to NED {E} rotation, zyx convention (Fossen 2021 eq. 2.18),
-    as a CasADi matrix whatever the arguments (:func:`models.rotations.body_to_ned` holds
+    as a CasADi matrix whatever the arguments (:func:`wievle_ocp.models.rotations.body_to_ned` holds
     the formula). Its transpose is the matrix the thesis prints in eqs. 7 and 9.
     """
     R = body_to_ned(phi, theta, psi)

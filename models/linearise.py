@@ -13,9 +13,13 @@ import casadi as ca
 import control
 import numpy as np
 from scipy.linalg import expm
-
-from models.dynamics import DOF4_IN_DOF6, STATE_NAMES_4DOF, STATE_NAMES_6DOF, state_derivative
-from models.params import VehicleParams
+from wievle_ocp.models.dynamics import (
+    DOF4_IN_DOF6,
+    STATE_NAMES_4DOF,
+    STATE_NAMES_6DOF,
+    state_derivative,
+)
+from wievle_ocp.models.params import VehicleParams
 
 INPUT_NAMES = ("T1", "T2", "T3", "T4")
 

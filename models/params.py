@@ -26,9 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.rotations import skew
-from models.validation import Fields, InputError, did_you_mean, read_toml
+from wievle_ocp.models.rotations import skew
+from wievle_ocp.models.validation import Fields, InputError, did_you_mean, read_toml
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
@@ -131,7 +130,7 @@ class DragParams:
     as printed); the moment opposes the angular velocity w, M = -0.5 rho CdM r^3 A_s |w| w
     (thesis eq. 16), always quadratic; plus optional linear damping per axis. Not Fossen's
     per-axis diagonal D_n (2021 §6.4), which would push a tilted sphere sideways as it
-    rises (:func:`models.dynamics.damping_force`).
+    rises (:func:`wievle_ocp.models.dynamics.damping_force`).
 
     Attributes
     ----------

@@ -7,7 +7,8 @@ to NED (Fossen 2021 eq. 2.18). Angles are wrapped to (-pi, pi] with atan2(sin a,
 Every function takes the kind of number its caller works in and returns the same kind:
 Python floats (the PID cascade's per-step arithmetic, where a NumPy call costs more than the
 arithmetic), NumPy arrays (vectorised over leading axes: metrics, sensors, the EKF) or
-CasADi symbols (the symbolic model, :mod:`models.kinematics`). The formula is written once;
+CasADi symbols (the symbolic model, :mod:`wievle_ocp.models.kinematics`). The formula is written
+once;
 only the sine and cosine are chosen to fit the argument.
 """
 

@@ -16,8 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.params import ThrusterParams, VehicleParams
+from wievle_ocp.models.params import ThrusterParams, VehicleParams
 
 # Rows of the 6-DOF wrench that the WIEVLE controls (surge, sway, heave, yaw).
 CONTROLLED_ROWS = (0, 1, 2, 5)

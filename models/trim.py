@@ -16,10 +16,9 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
-
-from models.dynamics import state_derivative
-from models.params import VehicleParams
-from models.thrusters import thruster_geometry
+from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.thrusters import thruster_geometry
 
 # A trim exists when every residual acceleration is below this [m/s^2, rad/s^2].
 TRIM_TOL = 1e-8

@@ -6,7 +6,8 @@ Two parts, every case through the same harness, output layer and metrics:
   saturating move, the confined-space corridor, a 0.2 m/s current and a start inside a
   wall, the metrics of :mod:`wievle_ocp.metrics` side by side;
 - where each controller breaks: the seeded off-nominal Monte Carlo of
-  :mod:`studies.offnominal` (model mismatch, the EKF in the loop, thruster failure, a slow
+  :mod:`wievle_ocp.studies.offnominal` (model mismatch, the EKF in the loop, thruster failure, a
+  slow
   computer, currents), with a verdict per family written from the numbers of the run.
 
 Every case runs through :func:`wievle_ocp.executor.run_cases` (local processes, or a Dask
@@ -32,11 +33,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from wievle_ocp.controllers import controller_names  # noqa: E402
+from wievle_ocp.models.params import load_params  # noqa: E402
+from wievle_ocp.models.validation import InputError  # noqa: E402
+from wievle_ocp.studies import offnominal  # noqa: E402
 
-from controllers import controller_names  # noqa: E402
-from models.params import load_params  # noqa: E402
-from models.validation import InputError  # noqa: E402
-from studies import offnominal  # noqa: E402
 from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
 from wievle_ocp.metrics import compute_metrics  # noqa: E402
 from wievle_ocp.results import atomic_directory, atomic_write, atomic_write_text  # noqa: E402

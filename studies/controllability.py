@@ -19,10 +19,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from estimation.aiding import AIDING_SENSORS  # noqa: E402
-from estimation.sensors import SUITES  # noqa: E402
-from models.analysis import (  # noqa: E402
+from wievle_ocp.estimation.aiding import AIDING_SENSORS  # noqa: E402
+from wievle_ocp.estimation.sensors import SUITES  # noqa: E402
+from wievle_ocp.models.analysis import (  # noqa: E402
     RANK_RTOL,
     ControllabilityReport,
     GramianReport,
@@ -31,13 +30,14 @@ from models.analysis import (  # noqa: E402
     imu_output_matrix,
     observability,
 )
-from models.authority import attainable_wrench, wrench_slice, yaw_authority_sweep  # noqa: E402
-from models.linearise import (
+from wievle_ocp.models.authority import attainable_wrench, wrench_slice, yaw_authority_sweep  # noqa: E402
+from wievle_ocp.models.linearise import (
     LinearModel,  # noqa: E402
     linearise,  # noqa: E402
 )
-from models.params import VehicleParams, load_params  # noqa: E402
-from models.trim import HOVER_DEPTH_M, trim  # noqa: E402
+from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim  # noqa: E402
+
 from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
 
 K_M_SWEEP = np.linspace(0.0, 0.15, 16)
@@ -68,7 +68,8 @@ SUITE_WITHOUT_GPS = f"{max(SUITES, key=lambda name: len(SUITES[name]))} {UNDERWA
 
 
 def observability_suites() -> dict[str, tuple[str, ...]]:
-    """The navigation filter's suites (``estimation.sensors.SUITES``, the one definition) as
+    """The navigation filter's suites (``wievle_ocp.estimation.sensors.SUITES``, the one
+    definition) as
     sensor sets: each underwater (without its surface-only sensors, the GPS) and at the
     surface (all of them), with the IMU; e.g. ``"imu+depth+compass underwater": ("imu",
     "depth", "compass")``."""
@@ -83,8 +84,9 @@ def observability_suites() -> dict[str, tuple[str, ...]]:
 def sensor_outputs(params: VehicleParams, lin6: LinearModel, sensors: tuple[str, ...]
                    ) -> dict[str, np.ndarray]:
     """Each sensor's rows of the output matrix C on the 6-DOF hover linearisation: the IMU's
-    from the model (:func:`models.analysis.imu_output_matrix`), every registered aiding
-    sensor's from its own definition (:meth:`estimation.aiding.AidingSensor.output_rows`)."""
+    from the model (:func:`wievle_ocp.models.analysis.imu_output_matrix`), every registered aiding
+    sensor's from its own definition
+    (:meth:`wievle_ocp.estimation.aiding.AidingSensor.output_rows`)."""
     rows = {"imu": imu_output_matrix(params, lin6)}
     rows |= {name: sensor.output_rows() for name, sensor in AIDING_SENSORS.items()}
     return {name: rows[name] for name in sensors}

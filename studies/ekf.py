@@ -13,8 +13,9 @@ Method:
   the sensors see; being a real closed-loop trajectory it has the thrust transients,
   pitching and current compensation an IMU on the WIEVLE would feel.
 - **Monte Carlo on the sensors and filter only.** Each run draws every sensor error and the
-  initial alignment error from its seed (:class:`estimation.sensors.SensorRig`) and runs
-  the EKF over the truth (:func:`estimation.navigation.run_navigation`). Run i uses seed i
+  initial alignment error from its seed (:class:`wievle_ocp.estimation.sensors.SensorRig`) and runs
+  the EKF over the truth (:func:`wievle_ocp.estimation.navigation.run_navigation`). Run i uses seed
+  i
   in every configuration, so configurations are compared on the same noise.
 - **Configurations:** suites ``imu`` (GPS at the surface only), ``imu+depth+compass`` and
   ``imu+depth+compass+dvl``, each with the ``mems`` and ``tactical`` IMU, plus the DVL suite
@@ -50,9 +51,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from estimation.aiding import AIDING_SENSORS  # noqa: E402
-from estimation.ekf import (  # noqa: E402
+from wievle_ocp.estimation.aiding import AIDING_SENSORS  # noqa: E402
+from wievle_ocp.estimation.ekf import (  # noqa: E402
     DEFAULT_TUNING,
     N_ERROR,
     FilterTuning,
@@ -60,14 +60,15 @@ from estimation.ekf import (  # noqa: E402
     NavState,
     chi2_quantile,
 )
-from estimation.navigation import run_navigation  # noqa: E402
-from estimation.sensors import (  # noqa: E402
+from wievle_ocp.estimation.navigation import run_navigation  # noqa: E402
+from wievle_ocp.estimation.sensors import (  # noqa: E402
     GPS_CONDITIONS,
     SUITES,
     SensorRig,
     SensorSpecs,
 )
-from models.rotations import wrap_angle  # noqa: E402
+from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
+
 from wievle_ocp.progress import Progress  # noqa: E402
 from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402

@@ -12,11 +12,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from wievle_ocp.studies.control import CONTROLLERS
+from wievle_ocp.studies.control import write_report as write_control_report
+from wievle_ocp.studies.controllability import write_report as write_controllability_report
+from wievle_ocp.studies.ekf import write_report as write_ekf_report
 
-from studies.control import CONTROLLERS
-from studies.control import write_report as write_control_report
-from studies.controllability import write_report as write_controllability_report
-from studies.ekf import write_report as write_ekf_report
 from wievle_ocp.executor import CaseFailure, run_cases
 from wievle_ocp.index import write_index
 from wievle_ocp.metrics import compute_metrics

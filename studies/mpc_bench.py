@@ -24,11 +24,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from wievle_ocp.controllers import LinearMPC, LQRController, NonlinearMPC
+from wievle_ocp.controllers.disturbance import DisturbanceObserver
+from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
+from wievle_ocp.models.validation import InputError
 
-from controllers import LinearMPC, LQRController, NonlinearMPC
-from controllers.disturbance import DisturbanceObserver
-from controllers.mpc_config import MPCConfig, load_mpc_config
-from models.validation import InputError
 from wievle_ocp.results import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
@@ -75,7 +75,7 @@ def builders(config: MPCConfig) -> dict[str, Callable[[], object]]:
 
 def construction_s(variant: str, cache: Path, osqp_eps: float | None) -> float:
     """Construction time of a variant in a fresh process with this compile cache [s]."""
-    code = ("import sys, time\nfrom studies.mpc_bench import bench_config, builders\n"
+    code = ("import sys, time\nfrom wievle_ocp.studies.mpc_bench import bench_config, builders\n"
             f"build = builders(bench_config({osqp_eps!r}))[{variant!r}]\n"
             "tic = time.perf_counter()\nbuild()\nprint(time.perf_counter() - tic)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -2,7 +2,8 @@
 
 ``nmpc`` (observer off) flies ``pose-fig35`` in the closed-loop harness. At every control
 step the same OCP (the same state and governed reference) is also solved by
-:class:`controllers.nmpc_reference.ReferenceOCP` with IPOPT, cold from hover and warm from
+:class:`wievle_ocp.controllers.nmpc_reference.ReferenceOCP` with IPOPT, cold from hover and warm
+from
 its previous best solution, keeping the lower cost (the OCP is not convex: the best local
 minimum found). Per step this records nmpc's status and SQP iterations, IPOPT's iterations
 of both solves, and how far nmpc's first thrust, plan [N] and cost are from that
@@ -21,11 +22,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.controllers.nmpc import NonlinearMPC
+from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
+from wievle_ocp.models.environment import Environment
 
-from controllers.mpc_config import load_mpc_config
-from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
-from models.environment import Environment
 from wievle_ocp.results import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate

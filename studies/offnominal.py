@@ -35,10 +35,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from wievle_ocp.models.output_layer import ThrustCurve
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.rotations import wrap_angle
 
-from models.output_layer import ThrustCurve
-from models.params import load_params
-from models.rotations import wrap_angle
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.scenario import SCENARIO_DIR, scenario_from_dict
 from wievle_ocp.simulate import simulate

@@ -36,16 +36,14 @@ from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
+from wievle_ocp.controllers import controller_names
+from wievle_ocp.estimation.ekf import N_ERROR
+from wievle_ocp.estimation.navigation import run_navigation
+from wievle_ocp.estimation.sensor_faults import SensorFault
+from wievle_ocp.estimation.sensors import SUITES, SensorSpecs
+from wievle_ocp.models.params import PRESET_DIR, load_params
+from wievle_ocp.models.validation import InputError
 
-from controllers import controller_names
-from estimation.ekf import N_ERROR
-from estimation.navigation import run_navigation
-from estimation.sensor_faults import SensorFault
-from estimation.sensors import SUITES, SensorSpecs
-from models.params import PRESET_DIR, load_params
-from models.validation import InputError
-
-ROOT = Path(__file__).resolve().parent.parent
 POSE_ONLY = ("nmpc", "nmpc-rt", "nmpc-6dof", "nmpc-6dof-rt", "mpc-linear", "lqr")
 OUTLIER_RATE = 0.1
 NEES_BAND = 0.99
@@ -139,7 +137,8 @@ def thrust_violations(result: Any, raw: dict[str, Any], told_faults: bool) -> tu
 def run_random(raw: dict[str, Any], source: str) -> tuple[Any, bool]:
     """Simulate a random scenario; the result and whether its controller is told of
     known faults (``HealthAware``)."""
-    from controllers import HealthAware, TuningFiles, make_controller
+    from wievle_ocp.controllers import HealthAware, TuningFiles, make_controller
+
     from wievle_ocp.scenario import scenario_from_dict
     from wievle_ocp.simulate import simulate
 
@@ -178,13 +177,15 @@ _SECTION = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.]+)\s*\]\]?")
 
 def shipped_files() -> list[tuple[str, Path]]:
     """(loader, path) of every shipped user-facing TOML."""
-    from controllers.mpc_config import MPC_DIR
+    from wievle_ocp.controllers.cascade import GAINS_DIR
+    from wievle_ocp.controllers.mpc_config import MPC_DIR
+
     from wievle_ocp.scenario import SCENARIO_DIR
 
     out = [("scenario", p) for p in sorted(SCENARIO_DIR.glob("*.toml"))]
     out += [("params", p) for p in sorted(PRESET_DIR.glob("*.toml"))]
     out += [("mpc", p) for p in sorted(MPC_DIR.glob("*.toml"))]
-    out += [("gains", p) for p in sorted((ROOT / "controllers" / "gains").glob("*.toml"))]
+    out += [("gains", p) for p in sorted(GAINS_DIR.glob("*.toml"))]
     return out
 
 
@@ -243,8 +244,9 @@ def names_field(message: str, field: str) -> bool:
 
 
 def _load(loader: str, path: Path) -> None:
-    from controllers.cascade import check_gains_file
-    from controllers.mpc_config import load_mpc_config
+    from wievle_ocp.controllers.cascade import check_gains_file
+    from wievle_ocp.controllers.mpc_config import load_mpc_config
+
     from wievle_ocp.scenario import load_scenario
 
     {"scenario": load_scenario, "params": load_params, "mpc": load_mpc_config,
@@ -296,7 +298,8 @@ def solver_case(case: tuple[int, str]) -> dict[str, Any]:
     Caught: the command of that call is finite, inside [T_REV, T_FWD] and the controller
     reports a fallback status.
     """
-    from controllers import make_controller
+    from wievle_ocp.controllers import make_controller
+
     from wievle_ocp.scenario import scenario_from_dict
     from wievle_ocp.simulate import simulate
 

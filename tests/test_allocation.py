@@ -1,4 +1,5 @@
-"""Tests for models.allocation (thesis allocation block, constrained allocator, max_wrench)."""
+"""Tests for wievle_ocp.models.allocation (thesis allocation block, constrained allocator,
+max_wrench)."""
 
 from contextlib import AbstractContextManager
 from types import SimpleNamespace
@@ -10,8 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
-from models.allocation import (
+from wievle_ocp.models.allocation import (
     AllocationResult,
     ConstrainedAllocator,
     max_wrench,

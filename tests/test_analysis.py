@@ -9,12 +9,11 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-
-from models import dynamics, load_params
-from models.analysis import controllability, gramian, imu_output_matrix, observability
-from models.authority import attainable_wrench, steady_speed, yaw_authority_sweep
-from models.linearise import linearise
-from models.trim import TrimError, trim
+from wievle_ocp.models import dynamics, load_params
+from wievle_ocp.models.analysis import controllability, gramian, imu_output_matrix, observability
+from wievle_ocp.models.authority import attainable_wrench, steady_speed, yaw_authority_sweep
+from wievle_ocp.models.linearise import linearise
+from wievle_ocp.models.trim import TrimError, trim
 
 SIN45 = math.sin(math.radians(45.0))
 
@@ -204,10 +203,10 @@ def test_observability_without_gps_loses_horizontal_position(thesis):
 
 
 def test_observability_suites_are_the_navigation_filters_suites():
-    """One definition of the suite names: estimation.sensors.SUITES. Each suite appears
+    """One definition of the suite names: wievle_ocp.estimation.sensors.SUITES. Each suite appears
     underwater (its aiding sensors but the GPS, with the IMU) and at the surface (all)."""
-    from estimation.sensors import SUITES
-    from studies.controllability import SUITE_WITHOUT_GPS, observability_suites
+    from wievle_ocp.estimation.sensors import SUITES
+    from wievle_ocp.studies.controllability import SUITE_WITHOUT_GPS, observability_suites
 
     suites = observability_suites()
     assert len(suites) == 2 * len(SUITES)
@@ -254,13 +253,13 @@ def test_report_cli_writes_json_with_documented_keys(tmp_path):
 
 @pytest.fixture(scope="module")
 def thesis_analysis(thesis):
-    from studies.controllability import analyse
+    from wievle_ocp.studies.controllability import analyse
 
     return analyse(thesis, 5.0)
 
 
 def test_report_labels_the_gramian_rows_with_the_horizon_it_ran(thesis, thesis_analysis):
-    from studies.controllability import analyse, to_markdown
+    from wievle_ocp.studies.controllability import analyse, to_markdown
 
     five = to_markdown({"thesis": thesis_analysis}, {})
     two = to_markdown({"thesis": analyse(thesis, 2.0)}, {})
@@ -270,7 +269,7 @@ def test_report_labels_the_gramian_rows_with_the_horizon_it_ran(thesis, thesis_a
 
 
 def test_conclusion_says_4dof_controllable_only_when_its_rank_is_full(thesis_analysis):
-    from studies.controllability import conclusion
+    from wievle_ocp.studies.controllability import conclusion
 
     full = conclusion(thesis_analysis)
     assert "4-DOF (surge, sway, heave, yaw) model is fully controllable (rank 8 of 8)" in full
@@ -282,7 +281,7 @@ def test_conclusion_says_4dof_controllable_only_when_its_rank_is_full(thesis_ana
 
 
 def test_conclusion_on_observability_follows_the_unobservable_states(thesis_analysis):
-    from studies.controllability import SUITE_WITHOUT_GPS, conclusion
+    from wievle_ocp.studies.controllability import SUITE_WITHOUT_GPS, conclusion
 
     assert "x, y are unobservable" in conclusion(thesis_analysis)
     obs = {**thesis_analysis.observability,

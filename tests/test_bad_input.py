@@ -7,20 +7,20 @@ import warnings
 from pathlib import Path
 
 import pytest
-
-from controllers import TuningFiles, make_controller
-from controllers.cascade import GainsError, load_pid_gains
-from controllers.mpc_config import (
+from wievle_ocp.controllers import TuningFiles, make_controller
+from wievle_ocp.controllers.cascade import GainsError, load_pid_gains
+from wievle_ocp.controllers.mpc_config import (
     MPC_DIR,
     MPCConfigError,
     SettingsFallbackWarning,
     load_mpc_config,
 )
-from estimation.config import estimator_config
-from models.environment import environment_from_dict
-from models.params import PRESET_DIR, ParameterError, load_params
-from models.validation import InputError
-from studies.control import ProfileError
+from wievle_ocp.estimation.config import estimator_config
+from wievle_ocp.models.environment import environment_from_dict
+from wievle_ocp.models.params import PRESET_DIR, ParameterError, load_params
+from wievle_ocp.models.validation import InputError
+from wievle_ocp.studies.control import ProfileError
+
 from wievle_ocp.cli import main
 from wievle_ocp.compute import compute_model
 from wievle_ocp.scenario import ScenarioError, looks_like_radians, scenario_from_dict
@@ -281,9 +281,10 @@ def test_an_internal_failure_is_not_reported_as_bad_input(monkeypatch):
     def broken(*args, **kwargs):
         raise ValueError("internal: something inside SciPy")
 
-    import studies.main_job  # `wievle sim` runs through studies.main_job.run_scenario
+    # `wievle sim` runs through wievle_ocp.studies.main_job.run_scenario
+    import wievle_ocp.studies.main_job
 
-    monkeypatch.setattr(studies.main_job, "simulate", broken)
+    monkeypatch.setattr(wievle_ocp.studies.main_job, "simulate", broken)
     with pytest.raises(ValueError, match="internal"):
         main(["sim", "hover"])
 

@@ -148,7 +148,7 @@ def test_sim_with_another_preset(tmp_path, capsys):
 
 
 def test_control_study_cases_fly_with_the_requested_preset():
-    from studies.control import run_case
+    from wievle_ocp.studies.control import run_case
 
     row = run_case(("vel-surge-pos", "pid", "physical"))
     assert "error" not in row and row["preset"] == "physical"

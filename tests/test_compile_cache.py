@@ -7,9 +7,9 @@ import time
 import casadi as ca
 import numpy as np
 import pytest
+from wievle_ocp.models import compile_cache
+from wievle_ocp.models.codegen import compiled
 
-from models import compile_cache
-from models.codegen import compiled
 from wievle_ocp.cli import main
 
 DAY = 86400.0

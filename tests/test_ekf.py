@@ -1,6 +1,6 @@
 """The INS/EKF: exactness, Jacobians, consistency, gating, divergence, the harness hook.
 
-Truths come from the study's own missions (:mod:`studies.ekf`), flown once per module by
+Truths come from the study's own missions (:mod:`wievle_ocp.studies.ekf`), flown once per module by
 the closed-loop harness; Monte Carlo sizes are kept small (whole file well under 90 s).
 """
 
@@ -13,9 +13,8 @@ from typing import ClassVar
 import numpy as np
 import pytest
 from scipy.stats import chi2
-
-from estimation.aiding import AIDING_SENSORS, AidingSensor, register
-from estimation.ekf import (
+from wievle_ocp.estimation.aiding import AIDING_SENSORS, AidingSensor, register
+from wievle_ocp.estimation.ekf import (
     BA_,
     BC_,
     BD_,
@@ -29,14 +28,14 @@ from estimation.ekf import (
     NavState,
     initial_covariance,
 )
-from estimation.geometry import rot_exp, tilt_heading_exp, tilt_heading_log
-from estimation.navigation import Navigator, run_navigation
-from estimation.sensors import SensorRig, SensorSpecs, true_increments
-from models.analysis import observability
-from models.linearise import linearise
-from models.rotations import body_to_ned as euler_to_rot
-from models.rotations import wrap_angle
-from studies.ekf import (
+from wievle_ocp.estimation.geometry import rot_exp, tilt_heading_exp, tilt_heading_log
+from wievle_ocp.estimation.navigation import Navigator, run_navigation
+from wievle_ocp.estimation.sensors import SensorRig, SensorSpecs, true_increments
+from wievle_ocp.models.analysis import observability
+from wievle_ocp.models.linearise import linearise
+from wievle_ocp.models.rotations import body_to_ned as euler_to_rot
+from wievle_ocp.models.rotations import wrap_angle
+from wievle_ocp.studies.ekf import (
     LOG_EVERY,
     SCENARIOS,
     StudyConfig,
@@ -46,6 +45,7 @@ from studies.ekf import (
     summarise,
     truth_trajectory,
 )
+
 from wievle_ocp.cli import main
 from wievle_ocp.estimator import NavSimResult, thrust_rate
 from wievle_ocp.results import SimResult
@@ -515,9 +515,9 @@ def test_registering_a_new_sensor_is_enough_to_sample_fuse_and_analyse_it(usbl):
     to its noise; its NIS is logged and is chi-square distributed), its Jacobian matches
     finite differences of its h, and the observability analysis counts its three rows and
     finds the position observable underwater."""
-    from models.params import load_params
-    from models.trim import HOVER_DEPTH_M, trim
-    from studies.controllability import sensor_outputs
+    from wievle_ocp.models.params import load_params
+    from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
+    from wievle_ocp.studies.controllability import sensor_outputs
 
     n, dt = 12000, 0.01
     x = np.zeros((n + 1, 12))
@@ -737,7 +737,7 @@ def _fake_report(compass_bias_deg=3.0, **changes):
     ``changes`` maps (config label, scenario, key) -> value."""
     from dataclasses import asdict
 
-    from studies.ekf import CONFIGS
+    from wievle_ocp.studies.ekf import CONFIGS
 
     def metrics(config, scenario):
         return {"final_error_m_median": 2.0, "final_error_pct_distance": 2.9,
@@ -753,7 +753,7 @@ def _fake_report(compass_bias_deg=3.0, **changes):
 
 
 def test_heading_sentence_comes_from_the_compass_spec_and_the_measured_drift():
-    from studies.ekf import MEMS_DVL, dvl_sentence
+    from wievle_ocp.studies.ekf import MEMS_DVL, dvl_sentence
 
     base = dvl_sentence(_fake_report())
     assert "tan(3 deg) = 5.2 % of the distance" in base and "measured 2.90 %" in base
@@ -769,7 +769,7 @@ def test_heading_sentence_comes_from_the_compass_spec_and_the_measured_drift():
 
 
 def test_flicker_sentence_says_as_without_flicker_only_when_it_is():
-    from studies.ekf import MEMS_FLICKER, flicker_sentence
+    from wievle_ocp.studies.ekf import MEMS_FLICKER, flicker_sentence
 
     assert "as without flicker (2.00 m)" in flicker_sentence(_fake_report())
     worse = flicker_sentence(_fake_report(set={(MEMS_FLICKER.label, "survey",
@@ -778,7 +778,7 @@ def test_flicker_sentence_says_as_without_flicker_only_when_it_is():
 
 
 def test_consistency_sentence_follows_the_nees_fractions():
-    from studies.ekf import CONFIGS, consistency_sentence
+    from wievle_ocp.studies.ekf import CONFIGS, consistency_sentence
 
     assert "consistent (>=" in consistency_sentence(_fake_report())
     free = {(c.label, s, "nees_in_bounds_fraction"): 0.3 for c in CONFIGS
@@ -789,7 +789,7 @@ def test_consistency_sentence_follows_the_nees_fractions():
 
 
 def test_assumptions_state_the_sensor_specs_of_the_run():
-    from studies.ekf import assumptions
+    from wievle_ocp.studies.ekf import assumptions
 
     specs = SensorSpecs.preset()
     text = " ".join(assumptions(specs, 600.0))

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wievle_ocp.identification.excite import AXES, Design, ExciteSettings, frequencies
+from wievle_ocp.models import load_params
 
-from identification.excite import AXES, Design, ExciteSettings, frequencies
-from models import load_params
 from wievle_ocp.cli import main
 from wievle_ocp.scenario import load_scenario
 

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wievle_ocp.controllers.horizon import HorizonController
+from wievle_ocp.controllers.native import CFLAGS, compile_jobs, library_path, object_path
 
-from controllers.horizon import HorizonController
-from controllers.native import CFLAGS, compile_jobs, library_path, object_path
 from wievle_ocp.export import ExportRequest, build_controller, export
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario
@@ -188,9 +188,9 @@ def test_a_fresh_process_reuses_the_compiled_library(tmp_path):
     replaces a file by a new one), only their modification times moved (each use is
     recorded for ``wievle cache``)."""
     code = ("from dataclasses import replace\n"
-            "from controllers.linear_mpc import LinearMPC\n"
-            "from controllers.mpc_config import load_mpc_config\n"
-            "from models.params import load_params\n"
+            "from wievle_ocp.controllers.linear_mpc import LinearMPC\n"
+            "from wievle_ocp.controllers.mpc_config import load_mpc_config\n"
+            "from wievle_ocp.models.params import load_params\n"
             "p = load_params('physical')\n"
             "c = LinearMPC(p, replace(load_mpc_config('physical'), horizon=7))\n"
             "print(c._native.library)\n")

@@ -1,6 +1,6 @@
 """The per-step fast paths compute what the plain versions compute.
 
-Compiled CasADi Functions (:mod:`models.codegen`) against the interpreted ones, and the
+Compiled CasADi Functions (:mod:`wievle_ocp.models.codegen`) against the interpreted ones, and the
 scalar output layer against NumPy's ``interp``.
 """
 
@@ -14,22 +14,21 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controllers.disturbance import observer_function
-from controllers.mpc_config import load_mpc_config
-from controllers.nmpc import NonlinearMPC
-from controllers.prediction import (
+from wievle_ocp.controllers.disturbance import observer_function
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.controllers.nmpc import NonlinearMPC
+from wievle_ocp.controllers.prediction import (
     external_wrench,
     rk4_substeps,
     shooting_map,
     velocity_bounds,
 )
-from models import load_params
-from models.codegen import Evaluator, compiled
-from models.dynamics import state_derivative
-from models.integrators import rk4_step
-from models.output_layer import OutputLayer, ThrustCurve, interp_scalar
-from models.trim import HOVER_DEPTH_M, trim
+from wievle_ocp.models import load_params
+from wievle_ocp.models.codegen import Evaluator, compiled
+from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.integrators import rk4_step
+from wievle_ocp.models.output_layer import OutputLayer, ThrustCurve, interp_scalar
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 
 
 def unrolled_interval(params, dof: int, dt: float, substeps: int):

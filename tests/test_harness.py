@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from wievle_ocp.models.dynamics import dynamics
+from wievle_ocp.models.output_layer import OutputLayer, ThrustCurve
+from wievle_ocp.models.params import load_params
 
-from models.dynamics import dynamics
-from models.output_layer import OutputLayer, ThrustCurve
-from models.params import load_params
 from wievle_ocp.scenario import SCENARIO_DIR, scenario_from_dict
 from wievle_ocp.simulate import simulate
 

@@ -18,12 +18,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from wievle_ocp.identification.estimate import covariance
+from wievle_ocp.identification.logs import read_log, segments
+from wievle_ocp.identification.model import SymbolicVehicle, parse_fit, state_derivative
+from wievle_ocp.models import load_params
+from wievle_ocp.models.dynamics import state_derivative as plant_derivative
 
-from identification.estimate import covariance
-from identification.logs import read_log, segments
-from identification.model import SymbolicVehicle, parse_fit, state_derivative
-from models import load_params
-from models.dynamics import state_derivative as plant_derivative
 from wievle_ocp.cli import main
 
 BASE = load_params("physical")
@@ -118,7 +118,8 @@ def csv_report(runs: dict[str, Path]) -> dict:
 
 
 def test_symbolic_model_equals_plant_model() -> None:
-    """With no fitted symbols the identification model is models.dynamics, to rounding."""
+    """With no fitted symbols the identification model is wievle_ocp.models.dynamics, to
+    rounding."""
     fit = parse_fit(BASE, ["drag.force_coefficient", "thrusters.lag_s"])
     theta = ca.SX.sym("theta", len(fit))
     s, u = ca.SX.sym("s", 14), ca.SX.sym("u", 4)

@@ -5,19 +5,19 @@ from functools import cache
 
 import numpy as np
 import pytest
+from wievle_ocp.controllers import controller_names, make_controller
+from wievle_ocp.controllers.disturbance import DisturbanceObserver
+from wievle_ocp.controllers.linear_mpc import LinearMPC, StageQP
+from wievle_ocp.controllers.lqr import LQRController
+from wievle_ocp.controllers.mpc_config import MPC_DIR, load_mpc_config
+from wievle_ocp.controllers.nmpc import NonlinearMPC
+from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
+from wievle_ocp.controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.trim import trim
 
-from controllers import controller_names, make_controller
-from controllers.disturbance import DisturbanceObserver
-from controllers.linear_mpc import LinearMPC, StageQP
-from controllers.lqr import LQRController
-from controllers.mpc_config import MPC_DIR, load_mpc_config
-from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
-from controllers.prediction import rk4_substeps, shooting_map, velocity_bounds
-from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment
-from models.params import load_params
-from models.trim import trim
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
@@ -204,7 +204,7 @@ def test_the_qp_keeps_its_sparsity_when_values_change():
 def test_mpc_settings_reject_unknown_keys(tmp_path, monkeypatch):
     text = (MPC_DIR / "thesis.toml").read_text() + "bogus = 1\n"
     (tmp_path / "thesis.toml").write_text(text)
-    monkeypatch.setattr("controllers.mpc_config.MPC_DIR", tmp_path)
+    monkeypatch.setattr("wievle_ocp.controllers.mpc_config.MPC_DIR", tmp_path)
     with pytest.raises(ValueError, match="bogus: unknown key"):
         load_mpc_config("thesis")
 
@@ -217,7 +217,7 @@ def test_mpc_settings_reject_a_weight_that_leaves_the_qp_not_strictly_convex(
     lines = [f"{field} = 0.0" if line.startswith(f"{field} ") else line
              for line in (MPC_DIR / "thesis.toml").read_text().splitlines()]
     (tmp_path / "thesis.toml").write_text("\n".join(lines) + "\n")
-    monkeypatch.setattr("controllers.mpc_config.MPC_DIR", tmp_path)
+    monkeypatch.setattr("wievle_ocp.controllers.mpc_config.MPC_DIR", tmp_path)
     with pytest.raises(ValueError, match=f"thesis.toml.*{field}: must be > 0"):
         load_mpc_config("thesis")
 

@@ -5,10 +5,10 @@ import time
 
 import numpy as np
 import pytest
+from wievle_ocp.models.output_layer import OutputLayer
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.trim import trim
 
-from models.output_layer import OutputLayer
-from models.params import load_params
-from models.trim import trim
 from wievle_ocp.compute import ComputeError, compute_model
 from wievle_ocp.scenario import ScenarioError, scenario_from_dict
 from wievle_ocp.simulate import simulate
@@ -300,7 +300,7 @@ def test_a_controller_believing_higher_limits_is_clipped_by_the_plant_not_replac
     A command within the model's limits but beyond the plant's is a valid command: the
     output layer clips it to the plant's curve; the harness must not swap it for the safe
     command (that box is the controller's model's)."""
-    from models.output_layer import ThrustCurve
+    from wievle_ocp.models.output_layer import ThrustCurve
 
     curve = ThrustCurve.t200("12v", 1500.0)
     sc = scenario_from_dict({

@@ -6,9 +6,8 @@ from functools import cache
 
 import numpy as np
 import pytest
-
-from controllers import controller_names, make_controller
-from controllers.cascade import (
+from wievle_ocp.controllers import controller_names, make_controller
+from wievle_ocp.controllers.cascade import (
     CascadeGains,
     CommandLimits,
     PIDCascade,
@@ -18,9 +17,10 @@ from controllers.cascade import (
     load_pid_gains,
     load_thesis_gains,
 )
-from controllers.pid import PID, PIDGains
-from models.params import load_params
-from models.trim import trim
+from wievle_ocp.controllers.pid import PID, PIDGains
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.trim import trim
+
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict

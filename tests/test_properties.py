@@ -14,16 +14,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.stats import chi2
-
-from controllers import controller_names
-from estimation.navigation import Navigator
-from estimation.sensor_faults import SensorFault
-from estimation.sensors import SensorSpecs
-from models.allocation import ConstrainedAllocator
-from models.dynamics import dynamics, restoring_force
-from models.params import load_params
-from models.thrusters import thruster_geometry
-from studies.reliability import (
+from wievle_ocp.controllers import controller_names
+from wievle_ocp.estimation.navigation import Navigator
+from wievle_ocp.estimation.sensor_faults import SensorFault
+from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.models.allocation import ConstrainedAllocator
+from wievle_ocp.models.dynamics import dynamics, restoring_force
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.studies.reliability import (
     NEES_BAND,
     OUTLIER_RATE,
     OUTLIER_SIZE,
@@ -34,6 +33,7 @@ from studies.reliability import (
     run_random,
     thrust_violations,
 )
+
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.scenario import scenario_from_dict
 from wievle_ocp.simulate import simulate

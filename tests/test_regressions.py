@@ -8,21 +8,21 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-
-from controllers import make_controller
-from controllers.linear_mpc import (
+from wievle_ocp.controllers import make_controller
+from wievle_ocp.controllers.linear_mpc import (
     REF_DEPTH_MARGIN_M,
     LinearMPC,
     hover_model,
     riccati_terminal,
 )
-from controllers.mpc_config import load_mpc_config
-from controllers.nmpc import NonlinearMPC
-from controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
-from models.dynamics import DOF4_IN_DOF6
-from models.environment import Environment, Wall
-from models.params import load_params
-from models.trim import trim
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.controllers.nmpc import NonlinearMPC
+from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
+from wievle_ocp.models.dynamics import DOF4_IN_DOF6
+from wievle_ocp.models.environment import Environment, Wall
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.trim import trim
+
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -98,11 +98,10 @@ def test_rk4_substeps_are_stable_everywhere_in_the_velocity_box(preset):
     rate is largest there), times h, inside RK4's stability region |R(h lambda)| <= 1.
     Replaces a check pinned to the sub-step count of one preset (``M == 19``)."""
     import casadi as ca
-
-    from controllers.mpc_config import load_mpc_config
-    from controllers.prediction import rk4_substeps, velocity_bounds
-    from models.dynamics import state_derivative
-    from models.params import load_params
+    from wievle_ocp.controllers.mpc_config import load_mpc_config
+    from wievle_ocp.controllers.prediction import rk4_substeps, velocity_bounds
+    from wievle_ocp.models.dynamics import state_derivative
+    from wievle_ocp.models.params import load_params
 
     params = load_params(preset)
     dt = load_mpc_config(preset).dt_s

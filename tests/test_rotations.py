@@ -1,4 +1,5 @@
-"""models.rotations against independent references: SciPy's rotations and complex numbers."""
+"""wievle_ocp.models.rotations against independent references: SciPy's rotations and complex
+numbers."""
 
 import math
 
@@ -6,9 +7,8 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-
-from models.kinematics import rotation_matrix
-from models.rotations import (
+from wievle_ocp.models.kinematics import rotation_matrix
+from wievle_ocp.models.rotations import (
     body_to_ned,
     body_to_ned_rows,
     down_in_body,
@@ -70,7 +70,7 @@ def test_yaw_rotations_match_scipy_and_invert_each_other(psi):
 
 
 def test_skew_is_the_cross_product_for_arrays_and_casadi():
-    from models.rotations import skew
+    from wievle_ocp.models.rotations import skew
 
     a, b = RNG.normal(size=(6, 3)), RNG.normal(size=3)
     assert np.allclose(np.einsum("nij,j->ni", skew(a), b), np.cross(a, b), atol=1e-12)

@@ -6,10 +6,9 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-
-from estimation.aiding import AIDING_SENSORS, register
-from estimation.sensor_faults import SensorFaultError, sensor_faults
-from estimation.sensors import (
+from wievle_ocp.estimation.aiding import AIDING_SENSORS, register
+from wievle_ocp.estimation.sensor_faults import SensorFaultError, sensor_faults
+from wievle_ocp.estimation.sensors import (
     DEG,
     GPS_CONDITIONS,
     IMU_PRESETS,
@@ -21,7 +20,7 @@ from estimation.sensors import (
     SensorSpecs,
     true_increments,
 )
-from models.validation import InputError
+from wievle_ocp.models.validation import InputError
 
 DT, G = 0.01, 9.81
 

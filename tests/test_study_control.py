@@ -5,9 +5,9 @@ import math
 
 import numpy as np
 import pytest
+from wievle_ocp.models.params import load_params
+from wievle_ocp.studies import control, offnominal
 
-from models.params import load_params
-from studies import control, offnominal
 from wievle_ocp.cli import main
 from wievle_ocp.scenario import scenario_from_dict
 

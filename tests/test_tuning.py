@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wievle_ocp.controllers.cascade import load_pid_gains
+from wievle_ocp.tuning.space import tuning_space
 
-from controllers.cascade import load_pid_gains
-from tuning.space import tuning_space
 from wievle_ocp.cli import main
 
 TUNE = ["tune", "pid", "--preset", "physical", "--scenarios", "yaw-270", "pose-fig35",
@@ -157,7 +157,7 @@ def test_mpc_file_of_a_candidate(controller: str, tmp_path: Path) -> None:
     """The mpc.toml of a candidate at the far corner of every range loads with the MPCs'
     own loader, has every key of the shipped file, the tuned ones changed by the knob and
     the rest as shipped."""
-    from controllers.mpc_config import load_mpc_config
+    from wievle_ocp.controllers.mpc_config import load_mpc_config
 
     space = tuning_space(controller, "physical")
     shipped = load_mpc_config("physical")
@@ -179,7 +179,7 @@ def test_mpc_file_of_a_candidate(controller: str, tmp_path: Path) -> None:
 def test_shared_penalties_taken_out_of_both() -> None:
     """A wall both tunings touch is removed from both; one only the shipped touches is
     kept (it is a difference between them)."""
-    from tuning.command import without_shared_penalties
+    from wievle_ocp.tuning.command import without_shared_penalties
 
     both = ({"total": 1008.0, "wall": 1000.0}, {"total": 1006.0, "wall": 1000.0})
     one = ({"total": 1010.0, "wall": 1000.0}, {"total": 4.0, "wall": 0.0})

@@ -5,8 +5,8 @@ A package of its own, like ``identification/``: a design tool above ``controller
 the controllers read), below the CLI. ``studies/`` holds studies that compare controllers
 as shipped; tuning changes them and writes new tuning files, so it is not one of them.
 
-- :mod:`tuning.space`: what is tuned per controller (the knobs, their ranges around the
+- :mod:`wievle_ocp.tuning.space`: what is tuned per controller (the knobs, their ranges around the
   shipped values) and the gains / MPC settings TOML written from a candidate;
-- :mod:`tuning.cost`: the stated cost of a run and of a scenario set, the scenario sets;
-- :mod:`tuning.command`: the optimiser, the validation, the report and the command.
+- :mod:`wievle_ocp.tuning.cost`: the stated cost of a run and of a scenario set, the scenario sets;
+- :mod:`wievle_ocp.tuning.command`: the optimiser, the validation, the report and the command.
 """

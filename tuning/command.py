@@ -1,7 +1,7 @@
 """``wievle tune CONTROLLER``: search the gains or weights, validate, write the files.
 
 **Optimiser.** SciPy's differential evolution (Storn & Price 1997, rand/1/bin), seeded,
-over the knobs of :mod:`tuning.space`. Chosen over optuna's TPE or CMA-ES because it is
+over the knobs of :mod:`wievle_ocp.tuning.space`. Chosen over optuna's TPE or CMA-ES because it is
 already a dependency (SciPy), handles the integer horizon (``integrality``), and evaluates
 a whole generation at once (``vectorized``), which is what the executor parallelises; a
 cost from closed-loop simulations with saturations, walls and penalties is not smooth, so
@@ -32,8 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from tuning.cost import (
+from wievle_ocp.tuning.cost import (
     TUNING_SET,
     VALIDATION_SET,
     CostWeights,
@@ -43,17 +42,17 @@ from tuning.cost import (
     run_cost,
     scenario_raw,
 )
-from tuning.space import CONTROLLERS, TuneError, TuningSpace, check_file, tuning_space
+from wievle_ocp.tuning.space import CONTROLLERS, TuneError, TuningSpace, check_file, tuning_space
 
 Scenarios = list[tuple[str, str]]     # (label, scenario tables as JSON)
 
 
 def scenario_set(names: list[str], preset: str, mismatch: int, seed: int) -> Scenarios:
     """The named built-in scenarios on ``preset`` and ``mismatch`` draws of the off-nominal
-    study's mismatch family (:func:`studies.offnominal.draw_family`) on their targets."""
+    study's mismatch family (:func:`wievle_ocp.studies.offnominal.draw_family`) on their targets."""
     out = [(n, json.dumps(scenario_raw(n, preset), sort_keys=True)) for n in names]
     if mismatch:
-        from studies.offnominal import draw_family
+        from wievle_ocp.studies.offnominal import draw_family
 
         for d in draw_family("mismatch", mismatch, preset, seed, targets=tuple(names)):
             out.append((f"{d.target}-mismatch-{d.run}", d.scenario_json))
@@ -213,7 +212,8 @@ def without_shared_penalties(pairs: list[tuple[dict[str, float], dict[str, float
 
 def run(args: argparse.Namespace) -> int:
     """The ``wievle tune`` command."""
-    from models.params import load_params
+    from wievle_ocp.models.params import load_params
+
     from wievle_ocp.results import atomic_directory, atomic_write_text
 
     # the shipped tuning of a parameter file is its preset's (controllers look it up by

@@ -123,7 +123,7 @@ def check_names(names: list[str], flag: str) -> None:
     ------
     TuneError
     """
-    from tuning.space import TuneError
+    from wievle_ocp.tuning.space import TuneError
 
     known = scenario_names()
     for n in names:

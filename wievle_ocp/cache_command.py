@@ -1,13 +1,14 @@
-"""``wievle cache``: what the compile cache holds, and pruning it (:mod:`models.compile_cache`)."""
+"""``wievle cache``: what the compile cache holds, and pruning it
+(:mod:`wievle_ocp.models.compile_cache`)."""
 
 from __future__ import annotations
 
 import argparse
 import time
 
-from models import compile_cache
-from models.codegen import cache_dir
-from models.validation import InputError
+from wievle_ocp.models import compile_cache
+from wievle_ocp.models.codegen import cache_dir
+from wievle_ocp.models.validation import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -34,8 +34,8 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from models.validation import InputError, did_you_mean
 from wievle_ocp.compute import as_table, compute_model
+from wievle_ocp.models.validation import InputError, did_you_mean
 from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
 
 # Bad input: one line and exit status 2 (`wievle --debug` shows the traceback). Anything
@@ -76,7 +76,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     scenario = _sim_scenario(args)
     folder = scenario.name if args.preset is None else f"{scenario.name}-{Path(args.preset).stem}"
     out = Path(args.out) if args.out else Path("results") / "sim" / folder
-    from studies.main_job import run_scenario
+    from wievle_ocp.studies.main_job import run_scenario
 
     metrics = run_scenario(scenario, args.controller, out, args.estimator)
     keys = ("final_position_error_m", "final_yaw_error_deg", "rise_time_s",
@@ -100,7 +100,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
               f"{event['action']}")
     print(f"wrote {out}/ (timeseries.csv, timeseries.npz, metrics.json, *.png)")
     if args.tlog:
-        from identification.tlog import write_tlog
+        from wievle_ocp.identification.tlog import write_tlog
 
         with np.load(out / "timeseries.npz") as npz:
             write_tlog(args.tlog, dict(npz), scenario.vehicle_params())
@@ -112,7 +112,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.runs < 1:
         raise InputError(f"--runs: must be >= 1, got {args.runs}")
     if args.what == "reliability":
-        from studies.reliability import command
+        from wievle_ocp.studies.reliability import command
 
         return command(args)
     if args.what == "ekf":
@@ -120,18 +120,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "mpc":
         return _cmd_bench_mpc(args)
     if args.what == "nlp":
-        from studies.nlp_bench import run as run_nlp
+        from wievle_ocp.studies.nlp_bench import run as run_nlp
 
         run_nlp(args.json)
         return 0
-    from studies.sim_bench import run
+    from wievle_ocp.studies.sim_bench import run
 
     run(args.runs, args.json)
     return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from studies.controllability import write_report
+    from wievle_ocp.studies.controllability import write_report
 
     out = Path(args.out or "results/controllability")
     paths = write_report(args.preset or ["thesis", "physical"], out, args.horizon)
@@ -142,8 +142,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- EKF study
 def _cmd_study(args: argparse.Namespace) -> int:
     if args.what == "control":
-        from controllers import controller_names
-        from studies.control import write_report as write_control_report
+        from wievle_ocp.controllers import controller_names
+        from wievle_ocp.studies.control import write_report as write_control_report
 
         for name in args.mc_controllers or ():
             if name not in controller_names():
@@ -159,7 +159,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
                                      scheduler=args.scheduler, profile=args.compute_profile,
                                      mc_controllers=args.mc_controllers)
     else:
-        from studies.ekf import write_report
+        from wievle_ocp.studies.ekf import write_report
 
         if args.runs is not None and args.runs < 2:
             raise InputError(f"--runs: the EKF study needs >= 2 runs, got {args.runs}")
@@ -170,7 +170,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_ekf(args: argparse.Namespace) -> int:
-    from studies.ekf import run_bench
+    from wievle_ocp.studies.ekf import run_bench
 
     run_bench(args.runs, args.json)
     return 0
@@ -178,14 +178,14 @@ def _cmd_bench_ekf(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- MPC bench
 def _cmd_bench_mpc(args: argparse.Namespace) -> int:
-    from studies.mpc_bench import run
+    from wievle_ocp.studies.mpc_bench import run
 
     run(args.osqp_eps, cold=not args.no_cold, json_path=args.json, runs=args.runs)
     return 0
 
 
 def _cmd_all(args: argparse.Namespace) -> int:
-    from studies.main_job import run_all
+    from wievle_ocp.studies.main_job import run_all
 
     run_all(Path(args.out), args.quick)
     return 0
@@ -291,14 +291,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: results/ekf or results/control)")
     p.set_defaults(func=_cmd_study)
 
-    from identification.command import add_parser as add_identify_parser
+    from wievle_ocp.identification.command import add_parser as add_identify_parser
 
     add_identify_parser(sub)
 
     from wievle_ocp.export import add_parser as add_export_parser
 
     add_export_parser(sub)
-    from tuning.command import add_parser as add_tune_parser
+    from wievle_ocp.tuning.command import add_parser as add_tune_parser
 
     add_tune_parser(sub)
     from wievle_ocp.cache_command import add_parser as add_cache_parser

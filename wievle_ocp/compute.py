@@ -20,7 +20,7 @@ reaches the thrusters at t_k + d_k, and the previous command holds until then. T
 - a number: that fixed delay [ms], as it stands (``slowdown`` does not apply).
 
 An overrun (d_k > budget) means the solve missed its deadline: at t_k + budget the
-controller's fallback acts instead (:class:`controllers.base.OverrunAware`: the shifted
+controller's fallback acts instead (:class:`wievle_ocp.controllers.base.OverrunAware`: the shifted
 previous plan for the MPCs; for a controller without one the previous command holds).
 Delays are rounded up to whole plant steps. The budget cannot exceed the control period:
 a solve that long would still run when the next measurement arrives.
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from models.validation import Fields, InputError
+from wievle_ocp.models.validation import Fields, InputError
 
 DELAY_KINDS = ("none", "measured", "fixed", "profile")
 # z of the 95th percentile of the standard normal: p95 = median * exp(Z95 sigma).

@@ -3,7 +3,7 @@
 With ``estimator = "ekf"`` the harness builds a :class:`HarnessEstimator`: at every IMU
 sample instant (the estimator entry's ``imu_hz``, whatever the controller's rate) it runs
 the sensors and the EKF on the true states of the last IMU interval
-(:class:`estimation.navigation.Navigator`), and a controller receives the latest estimate
+(:class:`wievle_ocp.estimation.navigation.Navigator`), and a controller receives the latest estimate
 ``x_hat`` instead of the plant state. The run comes back as a :class:`NavSimResult`, a
 :class:`~wievle_ocp.results.SimResult` that also carries the estimate, the IMU and aiding
 instants, the per-sensor counts and the divergence events, and writes them to
@@ -24,13 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from estimation.config import EstimatorConfig
-from estimation.navigation import Navigator
-from estimation.sensor_faults import SensorFault
-from models.dynamics import STATE_NAMES_6DOF
-from models.params import VehicleParams
-from models.rotations import wrap_angle
+from wievle_ocp.estimation.config import EstimatorConfig
+from wievle_ocp.estimation.navigation import Navigator
+from wievle_ocp.estimation.sensor_faults import SensorFault
 from wievle_ocp.failsafe import NavHealth, SafetyResult
+from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.results import SimResult
 
 
@@ -65,7 +65,7 @@ class NavSimResult(SafetyResult):
         Wall time of each IMU interval's estimator step (sensors + filter) [s].
     sensor_events : tuple of dict
         Sensor health changes (t, sensor, kind: "non-finite", "frozen", "stale",
-        "recovered"; :class:`estimation.sensor_faults.SensorMonitor`).
+        "recovered"; :class:`wievle_ocp.estimation.sensor_faults.SensorMonitor`).
     non_finite : dict
         Sensor -> non-finite readings rejected before the filter.
     sigma : (n, 2) array

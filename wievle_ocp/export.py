@@ -1,7 +1,7 @@
 """``wievle export``: an MPC as a self-contained C project for the vehicle's computer.
 
 The directory holds the sources the Python controller compiles and calls
-(:mod:`controllers.native`: the step, its constants, the generated shooting map and
+(:mod:`wievle_ocp.controllers.native`: the step, its constants, the generated shooting map and
 observer, OSQP's embedded solver), one public header (``wievle_ctrl.h``), a Makefile, an
 example program and a README with the API. It builds with a C compiler and ``make``
 alone: no Python, no CasADi at run time.
@@ -20,9 +20,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from controllers import TuningFiles, make_controller
-from controllers.horizon import HorizonController
-from controllers.native import (
+from wievle_ocp.controllers import TuningFiles, make_controller
+from wievle_ocp.controllers.horizon import HorizonController
+from wievle_ocp.controllers.native import (
     CFLAGS,
     MODEL_CFLAGS,
     NativeBuildError,
@@ -30,9 +30,9 @@ from controllers.native import (
     cache_key,
     write_sources,
 )
-from models.environment import Environment
-from models.params import load_params
-from models.validation import InputError
+from wievle_ocp.models.environment import Environment
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.validation import InputError
 from wievle_ocp.results import atomic_directory
 from wievle_ocp.scenario import load_scenario
 

@@ -10,7 +10,7 @@ step (:class:`NavHealth`), :class:`NavigationFailsafe` trips when
 - ``divergence``: the filter reported a divergence (a run of innovation-gate rejections it
   recovered from by inflating P, or a non-finite update), when ``on_divergence``;
 - ``sensor_lost``: a sensor of ``sensors`` went stale or froze
-  (:class:`estimation.sensor_faults.SensorMonitor`).
+  (:class:`wievle_ocp.estimation.sensor_faults.SensorMonitor`).
 
 Once tripped it stays tripped (a pilot, not the vehicle, decides that the navigation is
 good again) and, instead of the controller, flies its behaviour:
@@ -54,11 +54,11 @@ from typing import Any
 
 import numpy as np
 
-from models.allocation import ConstrainedAllocator
-from models.params import VehicleParams
-from models.thrusters import thruster_geometry
-from models.trim import trim
-from models.validation import Fields, InputError
+from wievle_ocp.models.allocation import ConstrainedAllocator
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.trim import trim
+from wievle_ocp.models.validation import Fields, InputError
 from wievle_ocp.results import SimResult
 
 BEHAVIOURS = ("hold", "surface", "off")
@@ -97,7 +97,7 @@ class FailsafeConfig:
     sensors: tuple[str, ...] = ("depth",)
 
     def __post_init__(self) -> None:
-        from estimation.sensors import AIDING_SENSORS
+        from wievle_ocp.estimation.sensors import AIDING_SENSORS
 
         check = Fields(error=FailsafeError)
         check.choice(self.behaviour, BEHAVIOURS, "behaviour")
@@ -192,7 +192,8 @@ class HoldLaw:
     N = M_psipsi (omega^2 wrap(psi_hold - psi) - 2 omega r), a critically damped second
     order on the rigid-body plus added mass (Fossen 2021 §12.2 PD with acceleration
     feedforward left out), Z_0 the heave force of the hover trim; the wrench [0, 0, Z, N] is
-    allocated in [T_REV, T_FWD] x health (:class:`models.allocation.ConstrainedAllocator`,
+    allocated in [T_REV, T_FWD] x health
+    (:class:`wievle_ocp.models.allocation.ConstrainedAllocator`,
     heave weighted first).
 
     Parameters

@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from models.rotations import wrap_angle
+from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.results import SimResult
 
 T200_DISK_AREA_M2 = np.pi * 0.038**2

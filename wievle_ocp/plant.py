@@ -14,10 +14,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from models.codegen import compiled
-from models.dynamics import state_derivative
-from models.integrators import rk4_step
-from models.params import VehicleParams, load_params, preset_names
+from wievle_ocp.models.codegen import compiled
+from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.integrators import rk4_step
+from wievle_ocp.models.params import VehicleParams, load_params, preset_names
 
 
 @lru_cache(maxsize=32)
@@ -35,7 +35,8 @@ def plant_step_function(params: VehicleParams, dt: float, n_sub: int, jit: bool 
         preset, time constants near 30 ms, well inside RK4's stability region).
     jit : bool
         Compile the Function to C with the system compiler, cached on disk
-        (:func:`models.codegen.compiled`: about 1.4 s once per parameter set and rates for
+        (:func:`wievle_ocp.models.codegen.compiled`: about 1.4 s once per parameter set and rates
+        for
         10 sub-steps, then about 4 us per call instead of 25 us; ``wievle bench sim``
         compares them).
 

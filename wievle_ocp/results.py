@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from models.dynamics import STATE_NAMES_6DOF
+from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 
 
 @dataclass(frozen=True)

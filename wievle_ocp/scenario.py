@@ -28,15 +28,15 @@ A scenario file (degrees only here, at the user-facing edge; SI inside)::
     at = 10.0
     health = 0.0
     known = true                 # the controller is told (set_health); false: it is not
-    [constraints]                # optional: depth limits and walls, see models.environment
+    [constraints]  # optional: depth limits and walls, see wievle_ocp.models.environment
     depth = [0.5, 20.0]
-    [estimator]                  # optional: what the controller sees, see estimation.config
+    [estimator]  # optional: what the controller sees, see wievle_ocp.estimation.config
     kind = "ekf"                 # "truth" (default) | "ekf"; also imu, suite, gps, seed
     [compute]                    # optional: computation delay, see wievle_ocp.compute
     delay = "measured"
     [failsafe]                   # optional: navigation failsafe, see wievle_ocp.failsafe
     behaviour = "hold"           # "hold" (default) | "surface" | "off"
-    [[sensor_fault]]             # optional: see estimation.sensor_faults
+    [[sensor_fault]]             # optional: see wievle_ocp.estimation.sensor_faults
     sensor = "dvl"
     kind = "dropout"             # "dropout" | "frozen" | "nan" | "step"
     at = 20.0
@@ -74,17 +74,17 @@ from typing import Any
 
 import numpy as np
 
-from controllers import controller_names
-from controllers.cascade import check_gains_file
-from controllers.mpc_config import load_mpc_config
-from estimation.config import estimator_config
-from estimation.sensor_faults import SensorFault, sensor_faults
-from models.environment import Environment, environment_from_dict
-from models.params import ParameterError, VehicleParams, load_params
-from models.thrusters import thruster_geometry
-from models.validation import Fields, InputError, did_you_mean, read_toml
 from wievle_ocp.compute import ComputeModel, compute_model
+from wievle_ocp.controllers import controller_names
+from wievle_ocp.controllers.cascade import check_gains_file
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.estimation.config import estimator_config
+from wievle_ocp.estimation.sensor_faults import SensorFault, sensor_faults
 from wievle_ocp.failsafe import FailsafeConfig, failsafe_config
+from wievle_ocp.models.environment import Environment, environment_from_dict
+from wievle_ocp.models.params import ParameterError, VehicleParams, load_params
+from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.models.validation import Fields, InputError, did_you_mean, read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 REFERENCE_KINDS = ("pose", "velocity", "thrust")

@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from controllers import (
+from wievle_ocp.compute import ComputeError, DelayClock
+from wievle_ocp.controllers import (
     Controller,
     HealthAware,
     OverrunAware,
@@ -31,11 +32,7 @@ from controllers import (
     TuningFiles,
     make_controller,
 )
-from estimation.config import estimator_config
-from models.output_layer import OutputLayer
-from models.params import VehicleParams
-from models.trim import HOVER_DEPTH_M, trim
-from wievle_ocp.compute import ComputeError, DelayClock
+from wievle_ocp.estimation.config import estimator_config
 from wievle_ocp.estimator import NavSimResult, estimator_for
 from wievle_ocp.failsafe import (
     BottomGuard,
@@ -44,6 +41,9 @@ from wievle_ocp.failsafe import (
     NavigationFailsafe,
     SafetyResult,
 )
+from wievle_ocp.models.output_layer import OutputLayer
+from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.trim import HOVER_DEPTH_M, trim
 from wievle_ocp.plant import PlantStepper, is_preset
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import Scenario, ScenarioError, whole_plant_steps
@@ -51,7 +51,7 @@ from wievle_ocp.scenario import Scenario, ScenarioError, whole_plant_steps
 MAX_TICK_STEPS = 10
 # Controller health: why a command was replaced by the safe command (metrics.json
 # invalid_command_reasons) and the tolerance of the thrust box [N]; the safe command holds
-# the hover trim (models.trim.HOVER_DEPTH_M: any depth with the hull submerged gives it).
+# the hover trim (wievle_ocp.models.trim.HOVER_DEPTH_M: any depth with the hull submerged gives it).
 INVALID_REASONS = ("estimate_not_finite", "command_not_finite", "command_out_of_bounds")
 BOX_TOL_N = 1e-9
 
