@@ -7,12 +7,12 @@ model and the sensor specs that weigh the measurements) and below the CLI, like
 
 - :mod:`wievle_ocp.identification.model`: the equations of motion with chosen parameters as CasADi
   symbols;
-- :mod:`wievle_ocp.identification.logs`: reading (CSV/NPZ), cleaning, segments, measurement noise;
+- :mod:`wievle_ocp.identification.flight_log`: the cleaned log every reader returns, its error;
+- :mod:`wievle_ocp.identification.logs`: reading (CSV/NPZ), segments, measurement noise;
 - :mod:`wievle_ocp.identification.tlog`: MAVLink ``.tlog`` export and import (pymavlink);
 - :mod:`wievle_ocp.identification.estimate`: multiple-shooting least squares on IPOPT, Fisher
   information, identifiability, replay;
 - :mod:`wievle_ocp.identification.excite`: experiment design (``wievle excite``), a D-optimal
   closed-loop multisine;
-- :mod:`wievle_ocp.identification.toml_text`: TOML text of the files the design tools write;
 - :mod:`wievle_ocp.identification.command`: the commands and their report files.
 """

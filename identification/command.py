@@ -18,17 +18,12 @@ from typing import Any
 import numpy as np
 from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
 from wievle_ocp.identification.estimate import Z95, Estimate, IdentifySettings, identify, replay
-from wievle_ocp.identification.logs import (
-    CHANNELS,
-    FlightLog,
-    MeasurementNoise,
-    add_noise,
-    read_log,
-    sample_rate_hz,
-)
+from wievle_ocp.identification.flight_log import CHANNELS, FlightLog
+from wievle_ocp.identification.logs import MeasurementNoise, add_noise, read_log, sample_rate_hz
 from wievle_ocp.identification.model import parse_fit, with_values
-from wievle_ocp.identification.toml_text import toml_value
 from wievle_ocp.models.params import VehicleParams, load_params
+
+from wievle_ocp.toml_text import toml_value
 
 _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
 

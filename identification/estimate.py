@@ -39,7 +39,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from wievle_ocp.identification.logs import CHANNELS, FlightLog, segments
+from wievle_ocp.identification.flight_log import CHANNELS, FlightLog
+from wievle_ocp.identification.logs import segments
 from wievle_ocp.identification.model import (
     N_STATE,
     FitParameter,

@@ -70,11 +70,13 @@ from wievle_ocp.identification.estimate import (
     expected_information,
     log_det_criterion,
 )
-from wievle_ocp.identification.logs import CHANNELS, MeasurementNoise, sample_rate_hz, table_log
+from wievle_ocp.identification.flight_log import CHANNELS
+from wievle_ocp.identification.logs import MeasurementNoise, sample_rate_hz, table_log
 from wievle_ocp.identification.model import parse_fit
-from wievle_ocp.identification.toml_text import toml_value
 from wievle_ocp.models.params import VehicleParams, load_params
 from wievle_ocp.models.validation import InputError
+
+from wievle_ocp.toml_text import toml_value
 
 AXES = ("x", "y", "z", "yaw")
 AXIS_UNITS = ("m", "m", "m", "deg")
@@ -423,7 +425,7 @@ def expected_ci(best: dict[str, Any], settings: ExciteSettings) -> dict[str, Any
 
 def run(args: argparse.Namespace) -> int:
     """The ``wievle excite`` command."""
-    from wievle_ocp.results import atomic_directory, atomic_write_text
+    from wievle_ocp.atomic import atomic_directory, atomic_write_text
     from wievle_ocp.scenario import load_scenario
 
     names = tuple(n for item in args.fit for n in item.split(",") if n.strip())

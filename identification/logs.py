@@ -1,7 +1,7 @@
 """Flight logs for identification: reading, cleaning, segments and measurement noise.
 
 A log is what a vehicle records: the ESC pulse widths it sent (the input) and its
-measurements (:data:`CHANNELS`): depth, attitude (roll, pitch, yaw), body velocity (a DVL)
+measurements (``CHANNELS``): depth, attitude (roll, pitch, yaw), body velocity (a DVL)
 and body rates (the gyro). Three formats are read:
 
 - ``timeseries.csv`` / ``timeseries.npz`` as ``wievle sim`` writes them
@@ -13,12 +13,14 @@ and body rates (the gyro). Three formats are read:
   like a measured one.
 - MAVLink ``.tlog`` (:mod:`wievle_ocp.identification.tlog`).
 
-Cleaning: samples are sorted by time (a stable sort), repeated timestamps keep their first
-sample, and :func:`segments` splits the log at gaps (an interval longer than 1.5 times the
-median) and where the hull is within ``SURFACE_MARGIN_M`` of breaking the surface (the
+Cleaning (:func:`~wievle_ocp.identification.flight_log.clean`, every format): samples are
+sorted by time (a stable sort), repeated timestamps keep their first sample, and
+:func:`segments` splits the log at gaps (an interval longer than 1.5 times the median)
+and where the hull is within ``SURFACE_MARGIN_M`` of breaking the surface (the
 identification model is the fully submerged one). A file that cannot be read, lacks a
-column or message, or holds NaN is rejected with a :class:`LogError` naming the file,
-the column or message type and the reason, in one line.
+column or message, or holds NaN is rejected with a ``LogError``
+(:mod:`wievle_ocp.identification.flight_log`) naming the file, the column or message type
+and the reason, in one line.
 """
 
 from __future__ import annotations
@@ -31,65 +33,15 @@ from pathlib import Path
 
 import numpy as np
 from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.identification.flight_log import CHANNELS, FlightLog, LogError, clean
 from wievle_ocp.models.output_layer import OutputLayer
 from wievle_ocp.models.params import VehicleParams
-from wievle_ocp.models.validation import InputError
 
-CHANNELS = ("z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 SURFACE_MARGIN_M = 0.05
 GAP_FACTOR = 1.5
 # ASSUMED: roll and pitch from the autopilot's AHRS, 0.2 deg white (1 sigma); no attitude
 # sensor in estimation/sensors.py gives them directly.
 ATTITUDE_NOISE_RAD = math.radians(0.2)
-
-
-class LogError(InputError):
-    """A log that cannot be used; the message names the file, the column or message type
-    and the reason."""
-
-
-@dataclass(frozen=True)
-class FlightLog:
-    """One cleaned log.
-
-    Attributes
-    ----------
-    source : str
-        File it came from.
-    t : (n,) array
-        Time [s], strictly increasing.
-    pwm : (n, 4) array
-        ESC pulse widths [us]; row k acts from t[k] to t[k + 1].
-    y : (n, 10) array
-        Measurements in :data:`CHANNELS` order, SI (rad for angles, yaw unwrapped);
-        NaN where a channel has no sample.
-    reordered : int
-        Samples that were out of time order in the file (sorted).
-    duplicates : int
-        Samples dropped for repeating a timestamp.
-    """
-
-    source: str
-    t: np.ndarray
-    pwm: np.ndarray
-    y: np.ndarray
-    reordered: int = 0
-    duplicates: int = 0
-
-
-def clean(source: str, t: np.ndarray, pwm: np.ndarray, y: np.ndarray) -> FlightLog:
-    """Sort by time, drop repeated timestamps, unwrap the yaw channel."""
-    if len(t) < 2:
-        raise LogError(f"{source}: fewer than 2 samples")
-    order = np.argsort(t, kind="stable")
-    reordered = int(np.count_nonzero(order != np.arange(len(t))))
-    t, pwm, y = t[order], pwm[order], y[order].copy()
-    keep = np.r_[True, np.diff(t) > 0.0]
-    t, pwm, y = t[keep], pwm[keep], y[keep]
-    yaw = y[:, CHANNELS.index("psi")]
-    finite = np.isfinite(yaw)
-    yaw[finite] = np.unwrap(yaw[finite])
-    return FlightLog(source, t, pwm, y, reordered, int(np.count_nonzero(~keep)))
 
 
 def segments(log: FlightLog, radius_m: float) -> list[tuple[int, int]]:
@@ -253,6 +205,8 @@ def read_log(path: str | Path, params: VehicleParams, source: str = "truth") -> 
     if not path.is_file():
         raise LogError(f"{path}: no such file")
     if path.suffix == ".tlog":
+        # deferred: pymavlink's dialect takes ~80 ms to import, and this module is loaded
+        # whenever the CLI builds its parser (`wievle --help`)
         from wievle_ocp.identification.tlog import read_tlog
 
         return read_tlog(path, params)

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from wievle_ocp.identification.logs import FlightLog, LogError, clean
+from wievle_ocp.identification.flight_log import FlightLog, LogError, clean
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.rotations import body_to_ned
