@@ -40,7 +40,7 @@ from wievle_ocp.studies import offnominal  # noqa: E402
 
 from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
 from wievle_ocp.metrics import compute_metrics  # noqa: E402
-from wievle_ocp.results import atomic_directory, atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.atomic import atomic_directory, atomic_write, atomic_write_text  # noqa: E402
 from wievle_ocp.scenario import load_scenario  # noqa: E402
 from wievle_ocp.simulate import simulate  # noqa: E402
 

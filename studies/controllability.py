@@ -38,7 +38,7 @@ from wievle_ocp.models.linearise import (
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
 from wievle_ocp.models.trim import HOVER_DEPTH_M, trim  # noqa: E402
 
-from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
 
 K_M_SWEEP = np.linspace(0.0, 0.15, 16)
 CANT_SWEEP_DEG = np.linspace(0.0, 20.0, 11)

@@ -69,8 +69,8 @@ from wievle_ocp.estimation.sensors import (  # noqa: E402
 )
 from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
 
+from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
 from wievle_ocp.progress import Progress  # noqa: E402
-from wievle_ocp.results import atomic_write, atomic_write_text  # noqa: E402
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
 
 PRESET = "physical"

@@ -17,11 +17,12 @@ from wievle_ocp.studies.control import write_report as write_control_report
 from wievle_ocp.studies.controllability import write_report as write_controllability_report
 from wievle_ocp.studies.ekf import write_report as write_ekf_report
 
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.executor import CaseFailure, run_cases
 from wievle_ocp.index import write_index
-from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.metrics import run_metrics
 from wievle_ocp.progress import format_duration
-from wievle_ocp.results import atomic_write_text
+from wievle_ocp.run_files import write_run
 from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
 from wievle_ocp.simulate import simulate
 
@@ -37,8 +38,8 @@ def run_scenario(scenario: Scenario, controller: str | None, out: Path,
     """Simulate a scenario and write its results (time series, metrics, figures) into
     ``out``; returns the metrics."""
     result = simulate(scenario, controller, estimator=estimator)
-    metrics = compute_metrics(result)
-    result.save(out, metrics)
+    metrics = run_metrics(result)
+    write_run(result, out, metrics)
     return metrics
 
 

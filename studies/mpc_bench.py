@@ -29,7 +29,7 @@ from wievle_ocp.controllers.disturbance import DisturbanceObserver
 from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
 from wievle_ocp.models.validation import InputError
 
-from wievle_ocp.results import atomic_write_text
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 

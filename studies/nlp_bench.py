@@ -27,7 +27,7 @@ from wievle_ocp.controllers.nmpc import NonlinearMPC
 from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
 from wievle_ocp.models.environment import Environment
 
-from wievle_ocp.results import atomic_write_text
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 

@@ -503,7 +503,7 @@ def command(args: argparse.Namespace) -> int:
     print(f"bench reliability ({args.runs} short random scenarios):")
     print(summary(report))
     if args.json:
-        from wievle_ocp.results import atomic_write_text
+        from wievle_ocp.atomic import atomic_write_text
 
         atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
     return 0

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wievle_ocp.results import atomic_write_text
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 

@@ -1,6 +1,5 @@
-"""The closed-loop harness (RK4 plant, logs, faults), result files and the output layer."""
+"""The closed-loop harness (RK4 plant, logs, faults), its metrics and the output layer."""
 
-import json
 import math
 import tomllib
 
@@ -13,18 +12,13 @@ from wievle_ocp.models.dynamics import dynamics
 from wievle_ocp.models.output_layer import OutputLayer, ThrustCurve
 from wievle_ocp.models.params import load_params
 
-from wievle_ocp.scenario import SCENARIO_DIR, scenario_from_dict
+from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.results import SimResult
+from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict, thrust_level
 from wievle_ocp.simulate import simulate
 
 T_FWD = 53.2030  # thesis Table 1
 T_REV = -17.8487
-STATE_NAMES = ["x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"]
-METRIC_KEYS = {  # the wievle_ocp/metrics.py docstring
-    "rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_pct",
-    "final_position_error_m", "final_yaw_error_deg", "iae", "energy_j",
-    "saturation_fraction", "max_depth_deviation_m", "thrust_min_n", "thrust_max_n",
-    "controller_ms_median", "controller_ms_p95",
-}
 
 
 def surge_pulse_10s(**changes):
@@ -140,29 +134,6 @@ def test_thruster_fault_zeroes_thrust_after_2s():
     assert np.all(res.thrust_act[after][:, [0, 1, 3]] > 30.0)  # the others are healthy
 
 
-def test_save_writes_all_files(surge_result, tmp_path):
-    written = surge_result.save(tmp_path)
-    expected = {"timeseries.csv", "timeseries.npz", "metrics.json", "position.png",
-                "velocity.png", "attitude.png", "thrust.png"}
-    assert {p.name for p in written} == expected
-    assert {p.name for p in tmp_path.iterdir()} == expected  # no leftover temporaries
-    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
-    assert header[:13] == ["t_s", *STATE_NAMES]
-    for label in ("ref", "T_cmd", "T_act", "pwm"):
-        assert [f"{label}_{i}" for i in range(1, 5)] == [h for h in header
-                                                          if h.startswith(f"{label}_")]
-    data = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
-    assert data.shape == (1501, len(header))
-    assert np.allclose(data[:, 1:13], surge_result.x, rtol=1e-8, atol=1e-12)  # %.9g
-    npz = np.load(tmp_path / "timeseries.npz")
-    assert set(npz.files) == set(header)
-    assert np.array_equal(npz["t_s"], surge_result.t)
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert METRIC_KEYS <= set(metrics)
-    for name in ("position.png", "velocity.png", "attitude.png", "thrust.png"):
-        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
 # --------------------------------------------------------------------------- output layer
 
 @pytest.fixture(scope="module")
@@ -247,9 +218,6 @@ class _FlakyHover:
 
 
 def test_controller_status_and_wall_clearance_are_logged_and_counted():
-    from wievle_ocp.metrics import compute_metrics
-    from wievle_ocp.scenario import load_scenario, scenario_from_dict, thrust_level
-
     raw = {
         "name": "walls", "preset": "thesis", "duration": 3.0,
         "initial": {"pose": [0.0, 0.5, 5.0, 0.0]},
@@ -286,8 +254,6 @@ TAU = 0.8
 
 
 def _synthetic(kind, states, reference):
-    from wievle_ocp.results import SimResult
-
     n = len(states)
     t = np.arange(n) * DT_METRICS
     return SimResult(
@@ -303,8 +269,6 @@ def _first_order(n=8000):
 
 
 def test_metrics_of_a_first_order_velocity_step():
-    from wievle_ocp.metrics import compute_metrics
-
     y = _first_order()
     x = np.zeros((len(y), 12))
     x[:, 6] = 0.4 * y                                   # surge to 0.4 m/s
@@ -318,8 +282,6 @@ def test_metrics_of_a_first_order_velocity_step():
 
 
 def test_metrics_of_a_first_order_pose_step():
-    from wievle_ocp.metrics import compute_metrics
-
     y = _first_order()
     x = np.zeros((len(y), 12))
     x[:, 0], x[:, 1], x[:, 2] = 3.0 * y, 4.0 * y, 5.0  # 5 m away in the horizontal plane
@@ -333,8 +295,6 @@ def test_metrics_of_a_first_order_pose_step():
 
 
 def test_overshoot_of_a_second_order_step():
-    from wievle_ocp.metrics import compute_metrics
-
     zeta, wn = 0.3, 4.0
     wd = wn * math.sqrt(1 - zeta**2)
     t = np.arange(8000) * DT_METRICS
@@ -352,8 +312,6 @@ def test_a_velocity_step_that_starts_at_its_command_has_settled_at_once():
     """Already at the command (settling within 2 % of the commanded value): settled at 0 s,
     no rise to time and no overshoot of a step of size zero. Dividing by (command - start)
     reported no settling time at all."""
-    from wievle_ocp.metrics import compute_metrics
-
     n = 2000
     x = np.zeros((n, 12))
     x[:, 6] = 0.3 * (1.0 + 0.01 * np.sin(np.arange(n) * DT_METRICS))   # within 1 %

@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     """The ``wievle tune`` command."""
     from wievle_ocp.models.params import load_params
 
-    from wievle_ocp.results import atomic_directory, atomic_write_text
+    from wievle_ocp.atomic import atomic_directory, atomic_write_text
 
     # the shipped tuning of a parameter file is its preset's (controllers look it up by
     # params.name): a fitted.toml of `wievle identify` starts from its base's gains

@@ -6,8 +6,8 @@ the sensors and the EKF on the true states of the last IMU interval
 (:class:`wievle_ocp.estimation.navigation.Navigator`), and a controller receives the latest estimate
 ``x_hat`` instead of the plant state. The run comes back as a :class:`NavSimResult`, a
 :class:`~wievle_ocp.results.SimResult` that also carries the estimate, the IMU and aiding
-instants, the per-sensor counts and the divergence events, and writes them to
-``timeseries.csv`` / ``metrics.json`` (section ``"estimator"``).
+instants, the per-sensor counts and the divergence events (written to ``timeseries.csv`` and
+to ``metrics.json``'s section ``"estimator"`` by :mod:`wievle_ocp.run_files`).
 
 This module lives with the harness, not in :mod:`estimation`, so that the estimation
 package depends on nothing above the models.
@@ -19,7 +19,6 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,7 +29,6 @@ from wievle_ocp.estimation.sensor_faults import SensorFault
 from wievle_ocp.failsafe import NavHealth, SafetyResult
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.params import VehicleParams
-from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.results import SimResult
 
 
@@ -93,45 +91,6 @@ class NavSimResult(SafetyResult):
         if len(self.sigma) == len(self.t):
             cols["sigma_xy_m"], cols["sigma_z_m"] = self.sigma[:, 0], self.sigma[:, 1]
         return cols
-
-    def estimator_metrics(self) -> dict[str, Any]:
-        """The ``"estimator"`` section of metrics.json.
-
-        Errors are estimate minus truth over the run: ``position_error_rms_m`` (3-D),
-        ``horizontal_error_max_m``, ``depth_error_rms_m``, ``yaw_error_rms_deg``,
-        ``velocity_error_rms_m_s`` (body); ``thrust_rate_rms_n_s`` is the RMS of
-        :func:`thrust_rate` over all thrusters and steps.
-        """
-        err = self.x_hat - self.x
-        return {
-            **self.estimator,
-            "rejections": {k: v["rejected"] for k, v in self.sensors.items()},
-            "accepted": {k: v["accepted"] for k, v in self.sensors.items()},
-            "divergence_events": list(self.divergence),
-            "non_finite_rejected": dict(self.non_finite),
-            "sensor_events": list(self.sensor_events),
-            "position_error_rms_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3]**2, axis=1)))),
-            "horizontal_error_max_m": float(np.max(np.hypot(err[:, 0], err[:, 1]))),
-            "depth_error_rms_m": float(np.sqrt(np.mean(err[:, 2]**2))),
-            "yaw_error_rms_deg": float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 5])**2)))),
-            "velocity_error_rms_m_s": float(np.sqrt(np.mean(np.sum(err[:, 6:9]**2, axis=1)))),
-            "thrust_rate_rms_n_s": float(np.sqrt(np.mean(thrust_rate(self)**2))),
-            "estimator_ms_median": float(np.median(self.estimator_time_s) * 1e3),
-        }
-
-    def save(self, out_dir: str | Path, metrics: dict[str, Any] | None = None,
-             plots: bool = True) -> list[Path]:
-        """As :meth:`SimResult.save`, with the ``"estimator"`` section in metrics.json.
-
-        The section is added to ``metrics`` itself, so a caller that passed its metrics
-        (``wievle sim``) sees what was written.
-        """
-        from wievle_ocp.metrics import compute_metrics
-
-        if metrics is None:
-            metrics = compute_metrics(self)
-        metrics["estimator"] = self.estimator_metrics()
-        return super().save(out_dir, metrics, plots)
 
 
 class HarnessEstimator:

@@ -20,6 +20,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from wievle_ocp.atomic import atomic_directory
 from wievle_ocp.controllers import TuningFiles, make_controller
 from wievle_ocp.controllers.horizon import HorizonController
 from wievle_ocp.controllers.native import (
@@ -33,7 +34,6 @@ from wievle_ocp.controllers.native import (
 from wievle_ocp.models.environment import Environment
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.validation import InputError
-from wievle_ocp.results import atomic_directory
 from wievle_ocp.scenario import load_scenario
 
 #: Controllers that export (every MPC; the PID cascades and the LQR have no C step).

@@ -49,7 +49,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -343,19 +342,3 @@ class SafetyResult(SimResult):
     failsafe: dict[str, Any] = field(default_factory=dict)
     failsafe_events: tuple[dict[str, Any], ...] = ()
     seabed_guard_steps: int = 0
-
-    def failsafe_metrics(self) -> dict[str, Any]:
-        """The ``"failsafe"`` section of metrics.json."""
-        return {**self.failsafe, "events": list(self.failsafe_events),
-                "seabed_guard_steps": self.seabed_guard_steps}
-
-    def save(self, out_dir: str | Path, metrics: dict[str, Any] | None = None,
-             plots: bool = True) -> list[Path]:
-        """As :meth:`SimResult.save`, with the ``"failsafe"`` section in metrics.json (added
-        to ``metrics`` itself)."""
-        from wievle_ocp.metrics import compute_metrics
-
-        if metrics is None:
-            metrics = compute_metrics(self)
-        metrics["failsafe"] = self.failsafe_metrics()
-        return super().save(out_dir, metrics, plots)

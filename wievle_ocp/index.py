@@ -29,8 +29,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.progress import format_duration
-from wievle_ocp.results import atomic_write_text
 
 KINDS = ("controllability", "sim", "control", "ekf", "other")
 WALL_CLEAR_M = 0.02   # the control study's "kept out of the walls" threshold [m]

@@ -42,6 +42,10 @@ Definitions (all measured after the last reference change, ``t_ref``):
 - ``min_wall_clearance_m``: closest hull-to-wall distance over the run (null without walls);
   ``max_wall_violation_m``: how far the hull went into a wall (0 if never);
   ``time_in_wall_s``: how long the hull was in a wall (a start inside one counts).
+
+A run's ``metrics.json`` (:func:`run_metrics`) adds a section per part the run had: with an
+estimator, ``"estimator"`` (:func:`estimator_metrics`); with a failsafe or a seabed guard,
+``"failsafe"`` (:func:`failsafe_metrics`).
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ from typing import Any
 
 import numpy as np
 
+from wievle_ocp.estimator import NavSimResult, thrust_rate
+from wievle_ocp.failsafe import SafetyResult
 from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.results import SimResult
 
@@ -243,4 +249,50 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for metric in METRICS:
         out.update(metric(result))
+    return out
+
+
+def estimator_metrics(result: NavSimResult) -> dict[str, Any]:
+    """The ``"estimator"`` section of metrics.json: the estimator entry, the sensors'
+    counts and events, and the estimate's errors.
+
+    Errors are estimate minus truth over the run: ``position_error_rms_m`` (3-D),
+    ``horizontal_error_max_m``, ``depth_error_rms_m``, ``yaw_error_rms_deg``,
+    ``velocity_error_rms_m_s`` (body); ``thrust_rate_rms_n_s`` is the RMS of
+    :func:`wievle_ocp.estimator.thrust_rate` over all thrusters and steps;
+    ``estimator_ms_median`` the median wall time of an IMU interval's step [ms].
+    """
+    err = result.x_hat - result.x
+    return {
+        **result.estimator,
+        "rejections": {k: v["rejected"] for k, v in result.sensors.items()},
+        "accepted": {k: v["accepted"] for k, v in result.sensors.items()},
+        "divergence_events": list(result.divergence),
+        "non_finite_rejected": dict(result.non_finite),
+        "sensor_events": list(result.sensor_events),
+        "position_error_rms_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3]**2, axis=1)))),
+        "horizontal_error_max_m": float(np.max(np.hypot(err[:, 0], err[:, 1]))),
+        "depth_error_rms_m": float(np.sqrt(np.mean(err[:, 2]**2))),
+        "yaw_error_rms_deg": float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 5])**2)))),
+        "velocity_error_rms_m_s": float(np.sqrt(np.mean(np.sum(err[:, 6:9]**2, axis=1)))),
+        "thrust_rate_rms_n_s": float(np.sqrt(np.mean(thrust_rate(result)**2))),
+        "estimator_ms_median": float(np.median(result.estimator_time_s) * 1e3),
+    }
+
+
+def failsafe_metrics(result: SafetyResult) -> dict[str, Any]:
+    """The ``"failsafe"`` section of metrics.json: the settings, the events in time order
+    and the control steps the seabed guard capped."""
+    return {**result.failsafe, "events": list(result.failsafe_events),
+            "seabed_guard_steps": result.seabed_guard_steps}
+
+
+def run_metrics(result: SimResult) -> dict[str, Any]:
+    """What a run's ``metrics.json`` holds: :func:`compute_metrics` and the sections of
+    the parts the run had (module docstring)."""
+    out = compute_metrics(result)
+    if isinstance(result, NavSimResult):
+        out["estimator"] = estimator_metrics(result)
+    if isinstance(result, SafetyResult):
+        out["failsafe"] = failsafe_metrics(result)
     return out

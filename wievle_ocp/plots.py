@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -11,13 +10,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-if TYPE_CHECKING:
-    from wievle_ocp.results import SimResult
+from wievle_ocp.atomic import atomic_write  # noqa: E402
+from wievle_ocp.results import SimResult  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    from wievle_ocp.results import atomic_write
-
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
     return path

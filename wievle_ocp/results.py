@@ -1,20 +1,12 @@
-"""Simulation results: time series, saving (CSV, NPZ, metrics.json) and PNG figures.
+"""The logs of one closed-loop run (:class:`SimResult`): data only.
 
-Every file is written to a temporary name in the target folder and renamed into place, so a
-results file is either complete or absent.
+Computing its metrics (:mod:`wievle_ocp.metrics`), drawing it (:mod:`wievle_ocp.plots`) and
+writing its files (:mod:`wievle_ocp.run_files`) are other modules' jobs.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import tempfile
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -100,74 +92,3 @@ class SimResult:
         if np.isfinite(self.wall_clearance_m).any():
             cols["wall_clearance_m"] = self.wall_clearance_m
         return cols
-
-    def save(self, out_dir: str | Path, metrics: dict[str, Any] | None = None,
-             plots: bool = True) -> list[Path]:
-        """Write ``timeseries.csv``, ``timeseries.npz``, ``metrics.json`` and PNG plots.
-
-        Returns the paths written.
-        """
-        from wievle_ocp.metrics import compute_metrics
-
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        cols = self.columns()
-        header = ",".join(cols)
-        data = np.column_stack(list(cols.values()))
-        written = [
-            atomic_write(out / "timeseries.csv",
-                         lambda f: np.savetxt(f, data, delimiter=",", header=header,
-                                              comments="", fmt="%.9g")),
-            atomic_write(out / "timeseries.npz", lambda f: np.savez_compressed(f, **cols)),
-            atomic_write_text(out / "metrics.json",
-                              json.dumps(metrics or compute_metrics(self), indent=2) + "\n"),
-        ]
-        if plots:
-            from wievle_ocp.plots import plot_result
-
-            written += plot_result(self, out)
-        return written
-
-
-def atomic_write(path: Path, write: Callable[[Any], None], mode: str = "wb") -> Path:
-    """Write through ``write(fileobj)`` into a temporary file, then rename onto ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-@contextmanager
-def atomic_directory(path: Path) -> Iterator[Path]:
-    """A staging folder that replaces ``path`` when the block ends without an exception.
-
-    A study writes its files into the yielded folder; at the end the previous ``path``
-    (if any) is moved aside, the staging folder renamed onto ``path`` and the old one
-    removed. An exception (or Ctrl-C) removes the staging folder and leaves ``path`` as it
-    was: the results are the previous run's or this run's, never a mixture.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".stage"))
-    try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    old = None
-    if path.exists():
-        old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".old"))
-        os.replace(path, old / path.name)
-    os.replace(stage, path)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Atomically write a text file."""
-    return atomic_write(path, lambda f: f.write(text), mode="w")
