@@ -35,6 +35,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -59,6 +60,14 @@ from wievle_ocp.models.compile_cache import mark_used
 #: No -ffast-math, no -march: the export must compute what the simulation computed.
 CFLAGS = ("-O3", "-fPIC", "-std=c99", "-pthread")
 MODEL_CFLAGS = ("-O1", "-fPIC", "-std=c99")
+#: Warnings of every compile (the Makefile and CMake file of ``wievle export`` too); what a
+#: compile prints is passed on to :func:`warnings.warn`.
+WARNINGS = ("-Wall", "-Wextra", "-Werror=implicit-function-declaration")
+#: The vendored and generated sources' own warnings at :data:`WARNINGS` (GCC 12, OSQP 1.1.3,
+#: CasADi's code generator), switched off for those sources only (module docstring).
+OSQP_QUIET = ("-Wno-unused-parameter", "-Wno-unused-function", "-Wno-empty-body",
+              "-Wno-parentheses", "-Wno-missing-field-initializers")
+MODEL_QUIET = ("-Wno-unused-parameter",)
 OSQP_PREFIX = "wv_"
 GLUE_FILES = ("wievle_ctrl.c", "wievle_ctrl.h")
 
@@ -69,6 +78,10 @@ STATUS_NAMES = ("ok", "rt", "maxiter", "fallback-shifted", "fallback-hover",
 
 class NativeBuildError(RuntimeError):
     """The controller's C code did not compile (the compiler's message is attached)."""
+
+
+class CompilerWarning(UserWarning):
+    """The compiler warned on a source of a controller's C step (its message attached)."""
 
 
 @dataclass(frozen=True)
@@ -327,23 +340,29 @@ def cache_key(problem: NativeProblem) -> str:
         for name, text in daqp_files().items():
             h.update(name.encode() + b"\0" + text.encode() + b"\0")
     h.update("\0".join([ca.__version__, osqp.__version__, _compiler_id(compiler()), *CFLAGS,
-                        *MODEL_CFLAGS]).encode())
+                        *MODEL_CFLAGS, *WARNINGS, *OSQP_QUIET, *MODEL_QUIET]).encode())
     return h.hexdigest()[:24]
 
 
-def library_path(problem: NativeProblem) -> Path:
-    """Where the problem's compiled library is cached."""
-    return cache_dir() / f"wvctrl_{cache_key(problem)}.so"
+#: The step's flag of the test hooks (``wievle_ctrl_test_*``), never in a normal build.
+TEST_HOOKS = "-DWV_TEST_HOOKS"
 
 
-def build_library(problem: NativeProblem) -> Path:
+def library_path(problem: NativeProblem, test_hooks: bool = False) -> Path:
+    """Where the problem's compiled library is cached (``test_hooks``: the build with
+    :data:`TEST_HOOKS`)."""
+    return cache_dir() / f"wvctrl_{cache_key(problem)}{'_hooks' if test_hooks else ''}.so"
+
+
+def build_library(problem: NativeProblem, test_hooks: bool = False) -> Path:
     """The compiled library of the problem, from the cache or built now (atomic).
 
     Object files are cached too, by the text they are compiled from: OSQP's sources are the
     same for every controller and the shooting map the same for every controller of one
     vehicle and horizon, so a new weight or wall costs only the step's own files.
+    ``test_hooks``: the step's own files with :data:`TEST_HOOKS`.
     """
-    library = library_path(problem)
+    library = library_path(problem, test_hooks)
     if library.is_file():
         mark_used(library)
         return library
@@ -353,7 +372,7 @@ def build_library(problem: NativeProblem) -> Path:
         folder = Path(tmp)
         write_sources(problem, folder)
         includes = [f"-I{folder}", *solver_includes(folder)]
-        jobs = compile_jobs(folder)
+        jobs = compile_jobs(folder, (TEST_HOOKS,) if test_hooks else ())
 
         def compile_one(job: tuple[Path, list[Path], tuple[str, ...]]) -> Path:
             source, headers, flags = job
@@ -363,21 +382,25 @@ def build_library(problem: NativeProblem) -> Path:
             else:
                 obj.parent.mkdir(parents=True, exist_ok=True)
                 partial = folder / obj.name
-                _run([cc, *flags, *includes, "-c", str(source), "-o", str(partial)])
+                _run([cc, *flags, *includes, "-c", str(source), "-o", str(partial)],
+                     source.relative_to(folder))
                 os.replace(partial, obj)
             return obj
 
         with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
             objects = list(pool.map(compile_one, jobs))
         target = folder / library.name
-        _run([cc, "-shared", "-pthread", *map(str, objects), "-o", str(target), "-lm"])
+        _run([cc, "-shared", "-pthread", *map(str, objects), "-o", str(target), "-lm"],
+             Path(library.name))
         os.replace(target, library)
     return library
 
 
-def compile_jobs(folder: Path) -> list[tuple[Path, list[Path], tuple[str, ...]]]:
+def compile_jobs(folder: Path, step_flags: tuple[str, ...] = ()
+                 ) -> list[tuple[Path, list[Path], tuple[str, ...]]]:
     """(source, headers it includes, flags) of every C file of a folder written by
-    :func:`write_sources` (the Makefile of ``wievle export`` compiles the same)."""
+    :func:`write_sources` (the Makefile of ``wievle export`` compiles the same);
+    ``step_flags`` are added to the step's own files."""
     own_headers = sorted(folder.glob("wv*.h")) + [folder / "wievle_ctrl.h"]
     osqp_dir, daqp_dir = folder / "osqp", folder / "daqp"
     if osqp_dir.is_dir():
@@ -388,9 +411,11 @@ def compile_jobs(folder: Path) -> list[tuple[Path, list[Path], tuple[str, ...]]]
     else:
         solver_headers = sorted((daqp_dir / "include").glob("*.h"))
         solver_sources = sorted((daqp_dir / "src").glob("*.c"))
-    jobs = [(folder / "wv_model.c", [], MODEL_CFLAGS)]
-    jobs += [(source, solver_headers, CFLAGS) for source in solver_sources]
-    jobs += [(folder / name, own_headers + solver_headers, CFLAGS)
+    solver_quiet = OSQP_QUIET if osqp_dir.is_dir() else ()
+    jobs = [(folder / "wv_model.c", [], (*MODEL_CFLAGS, *WARNINGS, *MODEL_QUIET))]
+    jobs += [(source, solver_headers, (*CFLAGS, *WARNINGS, *solver_quiet))
+             for source in solver_sources]
+    jobs += [(folder / name, own_headers + solver_headers, (*CFLAGS, *WARNINGS, *step_flags))
              for name in ("wievle_ctrl.c", "wv_data.c")]
     return jobs
 
@@ -409,10 +434,14 @@ def _text(path: Path) -> str:
                      if "autogenerated by OSQP on" not in line)
 
 
-def _run(command: list[str]) -> None:
+def _run(command: list[str], what: Path) -> None:
+    """Run a compile or link of ``what``: its errors raise, its warnings are warned."""
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
-        raise NativeBuildError(f"{' '.join(command[:2])} ... failed:\n{done.stderr[-2000:]}")
+        raise NativeBuildError(f"{' '.join(command[:2])} ... {what} failed:\n"
+                               f"{done.stderr[-2000:]}")
+    if done.stderr.strip():
+        warnings.warn(f"{what}: {done.stderr.strip()[-4000:]}", CompilerWarning, stacklevel=2)
 
 
 _D = ctypes.POINTER(ctypes.c_double)
@@ -428,10 +457,12 @@ class NativeStep:
     Parameters
     ----------
     problem : NativeProblem
+    test_hooks : bool
+        Load the build with :data:`TEST_HOOKS` (:meth:`fail_next_update`).
     """
 
-    def __init__(self, problem: NativeProblem) -> None:
-        library = build_library(problem)
+    def __init__(self, problem: NativeProblem, test_hooks: bool = False) -> None:
+        library = build_library(problem, test_hooks)
         fd, private = tempfile.mkstemp(suffix=".so", dir=library.parent)
         os.close(fd)
         try:
@@ -453,6 +484,8 @@ class NativeStep:
         lib.wievle_ctrl_timing.argtypes = [ctypes.c_void_p, _D, _D]
         lib.wievle_ctrl_plan.argtypes = [ctypes.c_void_p, _D, _I]
         lib.wievle_ctrl_disturbance.argtypes = [ctypes.c_void_p, _D]
+        if test_hooks:
+            lib.wievle_ctrl_test_fail_next_update.argtypes = [ctypes.c_void_p]
         self.horizon = int(lib.wievle_ctrl_horizon())
         handle = lib.wievle_ctrl_new()
         if not handle:
@@ -524,3 +557,8 @@ class NativeStep:
         """The disturbance estimate [X, Y, Z (N, NED), N (N m)]."""
         self._lib.wievle_ctrl_disturbance(self._handle, self._p["v4"])
         return self._vec4.copy()
+
+    def fail_next_update(self) -> None:
+        """Test hook: OSQP's next update of the matrix values fails (a library built with
+        ``test_hooks``; the nonlinear MPCs' OSQP step only)."""
+        self._lib.wievle_ctrl_test_fail_next_update(self._handle)

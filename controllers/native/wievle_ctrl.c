@@ -21,6 +21,7 @@
 #if WV_LINEAR
 #include "daqp/include/api.h"
 #include "daqp/include/daqp.h"
+#include "daqp/include/utils.h"   /* daqp_update_ldp */
 #else
 #include "osqp.h"
 #include "wv_workspace.h"
@@ -78,6 +79,7 @@ struct wievle_ctrl {
   double H[WV_NW * WV_NW], f[WV_NW], A[WV_NGEN * WV_NW], A_last[WV_NGEN * WV_NW];
   double bu[WV_NW + WV_NGEN], bl[WV_NW + WV_NGEN], w_opt[WV_NW], lam[WV_NW + WV_NGEN];
   int sense[WV_NW + WV_NGEN], has_daqp;
+  int A_known;                             /* A_last is the A DAQP holds */
   double world_xy[WV_N * 2], cand_world[WV_N * 2];   /* predicted positions (soft rows) */
 #else
   /* solver state: accepted solution z, y (warm start) and the candidate of this step */
@@ -99,6 +101,9 @@ struct wievle_ctrl {
 #if !WV_LINEAR && WV_STAGE_THREADS > 1
   struct stage_pool *workers;              /* WV_STAGE_THREADS - 1 threads, from _new */
 #endif
+#ifdef WV_TEST_HOOKS
+  int fail_next_update;                    /* the next matrix update is refused */
+#endif
 };
 
 static int g_instances = 0;
@@ -108,6 +113,7 @@ static int g_instances = 0;
    both recorded at the process's first wievle_ctrl_new, before any solve. */
 static int g_osqp_recorded = 0;
 static double g_Ax_last[WV_NA], g_Px_last[WV_NP], g_rho_setup;
+static int g_mats_known = 1;   /* g_Ax_last, g_Px_last are the matrices OSQP holds */
 static OSQPInt g_max_iter_setup;
 #endif
 
@@ -135,8 +141,6 @@ static void rate_window(double prev, double *lo, double *hi) {
   *hi = fmax(fmin(box_hi, prev + WV_RATE_LIMIT_N), box_lo);
 }
 
-/* Angle wrapped to (-pi, pi] [rad] (models/rotations.py, wrap_angle). */
-static double wrap_angle(double a) { return atan2(sin(a), cos(a)); }
 
 /* R(psi)^T [x, y] and R(psi) [x, y]: a horizontal vector from NED into the axes of a level
    vehicle at heading psi, and back (models/rotations.py, ned_to_yaw / yaw_to_ned). */
@@ -294,10 +298,21 @@ static void matrix_values(const double *A, const double *B, const double *G, dou
   for (int i = 0; i < WV_NA; ++i) Ax[i] = v[wv_perm[i]];
 }
 
-static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
-                          const double *Ax, const double *Px, const double *z_warm,
-                          const double *y_warm, double *z_out, double *y_out, int *iters,
-                          double *l_c, double *u_c);
+static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                    const double *Ax, const double *Px, const double *z_warm,
+                    const double *y_warm, double *z_out, double *y_out, int *iters,
+                    double *l_c, double *u_c);
+
+/* OSQP's update of the matrix values (P, A: NULL for one it keeps); with WV_TEST_HOOKS,
+   c->fail_next_update makes it refuse the next one, as OSQP does data it cannot use. */
+static OSQPInt mat_update(wievle_ctrl *c, OSQPSolver *s, const double *Px, const double *Ax) {
+#ifdef WV_TEST_HOOKS
+  if (c->fail_next_update) { c->fail_next_update = 0; return 1; }
+#else
+  (void)c;
+#endif
+  return osqp_update_data_mat(s, Px, OSQP_NULL, WV_NP, Ax, OSQP_NULL, WV_NA);
+}
 
 /* OSQP's solve of the QP it holds; with a time budget, the time per ADMM iteration is
    recorded for the iteration cap of the next QPs. */
@@ -312,21 +327,22 @@ static void admm_solve(wievle_ctrl *c) {
     c->admm_ms_per_iter = (now_ms() - tic) / (double)wv_solver.info->iter;
 }
 
-/* One QP solve warm-started at (z, y) when there is one; returns 1 on success. */
-static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
-                    const double *Ax, const double *Px, const double *z_warm,
-                    const double *y_warm, double *z_out, double *y_out, int *iters) {
+/* qp_solve, its time added to the step's QP time. */
+static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                          const double *Ax, const double *Px, const double *z_warm,
+                          const double *y_warm, double *z_out, double *y_out, int *iters) {
   static double l_c[WV_NROWS], u_c[WV_NROWS];
   double tic = now_ms();
-  int ok = qp_solve_timed(c, q, lo, hi, Ax, Px, z_warm, y_warm, z_out, y_out, iters, l_c, u_c);
+  int ok = qp_solve(c, q, lo, hi, Ax, Px, z_warm, y_warm, z_out, y_out, iters, l_c, u_c);
   c->qp_ms += now_ms() - tic;
   return ok;
 }
 
-static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
-                          const double *Ax, const double *Px, const double *z_warm,
-                          const double *y_warm, double *z_out, double *y_out, int *iters,
-                          double *l_c, double *u_c) {
+/* One QP solve warm-started at (z, y) when there is one; returns 1 on success. */
+static int qp_solve(wievle_ctrl *c, const double *q, const double *lo, const double *hi,
+                    const double *Ax, const double *Px, const double *z_warm,
+                    const double *y_warm, double *z_out, double *y_out, int *iters,
+                    double *l_c, double *u_c) {
   OSQPSolver *s = &wv_solver;
   c->qp_status = OSQP_UNSOLVED;   /* until OSQP has run on this QP's data */
   memcpy(y_out, s->solution->y, sizeof(double) * WV_NROWS);
@@ -337,14 +353,17 @@ static int qp_solve_timed(wievle_ctrl *c, const double *q, const double *lo, con
   *iters = 0;
   /* OSQP refuses data it cannot use (NaN, l > u) and would then solve the previous QP */
   if (osqp_update_data_vec(s, q, l_c, u_c) != 0) return 0;
-  int new_A = memcmp(Ax, g_Ax_last, sizeof(double) * WV_NA) != 0;
-  int new_P = Px != NULL && memcmp(Px, g_Px_last, sizeof(double) * WV_NP) != 0;
+  int new_A = !g_mats_known || memcmp(Ax, g_Ax_last, sizeof(double) * WV_NA) != 0;
+  int new_P = !g_mats_known || memcmp(Px, g_Px_last, sizeof(double) * WV_NP) != 0;
   if (new_A || new_P) {
-    if (!all_finite(Ax, WV_NA) || (new_P && !all_finite(Px, WV_NP))) return 0;
-    if (new_A) memcpy(g_Ax_last, Ax, sizeof(double) * WV_NA);
-    if (new_P) memcpy(g_Px_last, Px, sizeof(double) * WV_NP);
-    if (osqp_update_data_mat(s, new_P ? Px : OSQP_NULL, OSQP_NULL, WV_NP,
-                             new_A ? Ax : OSQP_NULL, OSQP_NULL, WV_NA) != 0) return 0;
+    if (!all_finite(Ax, WV_NA) || !all_finite(Px, WV_NP)) return 0;
+    /* the record follows what OSQP holds, once it holds it: a refused update may have
+       changed part of its data, so after one the next QP sends both matrices */
+    g_mats_known = 0;
+    if (mat_update(c, s, new_P ? Px : OSQP_NULL, new_A ? Ax : OSQP_NULL) != 0) return 0;
+    memcpy(g_Ax_last, Ax, sizeof(double) * WV_NA);
+    memcpy(g_Px_last, Px, sizeof(double) * WV_NP);
+    g_mats_known = 1;
   }
   if (z_warm != NULL && y_warm != NULL && osqp_warm_start(s, z_warm, y_warm) != 0) return 0;
   /* With a time budget no QP may run far past it, and OSQP's generated code has no time
@@ -427,6 +446,7 @@ struct stage_worker {
   pthread_cond_t wake;
   const stage_range *job;   /* the range to evaluate; NULL: none */
   int busy, quit, started;
+  int has_lock, has_wake;   /* the mutex and the condition were initialised */
 };
 
 struct stage_pool {
@@ -465,9 +485,10 @@ static struct stage_pool *pool_start(void) {
   pool->generation = fork_generation;
   for (int t = 0; t < WV_STAGE_THREADS - 1; ++t) {
     struct stage_worker *w = &pool->w[t];
-    pthread_mutex_init(&w->lock, NULL);
-    pthread_cond_init(&w->wake, NULL);
-    w->started = pthread_create(&w->thread, NULL, worker_main, w) == 0;
+    w->has_lock = pthread_mutex_init(&w->lock, NULL) == 0;
+    w->has_wake = w->has_lock && pthread_cond_init(&w->wake, NULL) == 0;
+    /* without the fork count a child could wait on its parent's threads: no workers */
+    w->started = atfork_set && w->has_wake && pthread_create(&w->thread, NULL, worker_main, w) == 0;
   }
   return pool;
 }
@@ -484,8 +505,8 @@ static void pool_stop(struct stage_pool *pool) {
         pthread_mutex_unlock(&w->lock);
         pthread_join(w->thread, NULL);
       }
-      pthread_mutex_destroy(&w->lock);
-      pthread_cond_destroy(&w->wake);
+      if (w->has_lock) pthread_mutex_destroy(&w->lock);
+      if (w->has_wake) pthread_cond_destroy(&w->wake);
     }
   free(pool);
 }
@@ -639,7 +660,8 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
     for (int i = 0; i < WV_NZ; ++i) q[i] = d[i] * q[i] + q_extra[i];
     matrix_values(A, B, G, Ax);
     int qp_iters = 0;
-    int ok = qp_solve(c, q, lo, hi, Ax, Px, z, have_y ? y : NULL, z_new, y_new, &qp_iters);
+    int ok = qp_solve_timed(c, q, lo, hi, Ax, Px, z, have_y ? y : NULL, z_new, y_new,
+                            &qp_iters);
     c->qp_iterations += qp_iters;
     if (!ok && (c->qp_status == OSQP_PRIMAL_INFEASIBLE ||
                 c->qp_status == OSQP_PRIMAL_INFEASIBLE_INACCURATE)) {
@@ -648,7 +670,7 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
          integrates past them. Solve without them, then bring the predicted velocities
          back inside (the next linearisation must stay in RK4's stable region). */
       for (int i = 0; i < U0; ++i) { lo[WV_R_BOX + i] = -INFINITY; hi[WV_R_BOX + i] = INFINITY; }
-      ok = qp_solve(c, q, lo, hi, Ax, Px, z, NULL, z_new, y_new, &qp_iters);
+      ok = qp_solve_timed(c, q, lo, hi, Ax, Px, z, NULL, z_new, y_new, &qp_iters);
       c->qp_iterations += qp_iters;
       if (ok)
         for (int i = 0; i < U0; ++i)
@@ -659,10 +681,9 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
        box (line-search steps from a start inside it), is the plan ("maxiter"). Any other
        failure (data OSQP refuses, infeasibility, non-finite values) fails the step. */
     if (!ok && !WV_REAL_TIME && it > 0 && c->qp_status == OSQP_MAX_ITER_REACHED) break;
-    if (!ok) {
+    if (!ok) {   /* the caller's fallback sets the status */
       c->has_cand = 0;
       *iterations = iters;
-      *status = WIEVLE_STATUS_OK;
       return 0;
     }
     memcpy(y, y_new, sizeof y);
@@ -738,6 +759,9 @@ static void reset_solver(wievle_ctrl *c, const double x0[12]) {
    a dense QP in w = [U, S]: 1/2 w'Hw + f'w, simple bounds on w, general rows
    [soft rows; rate rows]; solved by DAQP warm-started with the last working set. */
 #define NUU (WV_N * NU)   /* inputs in w; the slacks follow */
+
+/* Angle wrapped to (-pi, pi] [rad] (models/rotations.py, wrap_angle). */
+static double wrap_angle(double a) { return atan2(sin(a), cos(a)); }
 
 static double daqp_bound(double v) { return fmax(fmin(v, DAQP_INF), -DAQP_INF); }
 
@@ -844,6 +868,7 @@ static int dense_setup(wievle_ctrl *c, const double x0[12]) {
   c->daqp.settings = &c->daqp_settings;
   if (setup_daqp(&c->qp, &c->daqp, NULL) < 0) return 0;
   memcpy(c->A_last, c->A, sizeof c->A);
+  c->A_known = 1;
   c->has_daqp = 1;
   return 1;
 }
@@ -854,6 +879,15 @@ static void dense_free(wievle_ctrl *c) {
   free_daqp_workspace(&c->daqp);
   free_daqp_ldp(&c->daqp);
   c->has_daqp = 0;
+}
+
+/* DAQP's update of the QP's data (mask: which); with WV_TEST_HOOKS, c->fail_next_update
+   makes it refuse the next one. */
+static int ldp_update(wievle_ctrl *c, int mask) {
+#ifdef WV_TEST_HOOKS
+  if (c->fail_next_update) { c->fail_next_update = 0; return -1; }
+#endif
+  return daqp_update_ldp(mask, &c->daqp, &c->qp);
 }
 
 static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *iterations,
@@ -868,14 +902,16 @@ static int solve(wievle_ctrl *c, const double x[12], const double ref[4], int *i
     return 0;
   }
   int mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
-  if (ROWS_CHANGE && memcmp(c->A, c->A_last, sizeof c->A) != 0) {
-    mask |= DAQP_UPDATE_M;
-    memcpy(c->A_last, c->A, sizeof c->A);
-  }
+  int new_A = ROWS_CHANGE && (!c->A_known || memcmp(c->A, c->A_last, sizeof c->A) != 0);
+  if (new_A) mask |= DAQP_UPDATE_M;
   DAQPResult res;
   res.x = c->w_opt;
   res.lam = c->lam;
-  int flag = daqp_update_ldp(mask, &c->daqp, &c->qp);
+  int flag = ldp_update(c, mask);
+  if (new_A) {   /* the record follows what DAQP holds: after a refusal, send A again */
+    c->A_known = flag >= 0;
+    if (c->A_known) memcpy(c->A_last, c->A, sizeof c->A);
+  }
   if (flag >= 0) daqp_solve(&res, &c->daqp);
   c->qp_ms += now_ms() - tic;
   if (flag < 0 || res.exitflag < 0 || !all_finite(c->w_opt, WV_NW)) {
@@ -1161,3 +1197,8 @@ int wievle_ctrl_plan(const wievle_ctrl *c, double *plan, int *index) {
 void wievle_ctrl_disturbance(const wievle_ctrl *c, double d[4]) {
   memcpy(d, c->d_hat, sizeof c->d_hat);
 }
+
+#ifdef WV_TEST_HOOKS
+/* Test hook (built only with -DWV_TEST_HOOKS): the next update of OSQP's matrices fails. */
+void wievle_ctrl_test_fail_next_update(wievle_ctrl *c) { c->fail_next_update = 1; }
+#endif

@@ -1,0 +1,59 @@
+"""The C step itself (``controllers/native/``): its failure paths, through the test hooks.
+
+The hooks exist only in a build with ``-DWV_TEST_HOOKS`` (:data:`TEST_HOOKS`); the oracle
+is the same problem's library without them, fed the same calls.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from wievle_ocp.controllers.native import NativeStep
+from wievle_ocp.models.trim import HOVER_DEPTH_M
+
+from wievle_ocp.export import ExportRequest, build_controller
+
+TOL_N = 1e-6
+AHEAD = np.array([2.0, 1.0, HOVER_DEPTH_M + 0.5, 0.4])
+
+
+def _at(x: float, y: float, yaw: float) -> np.ndarray:
+    """At rest at (x, y) [m], hover depth, heading yaw [rad]."""
+    return np.r_[x, y, HOVER_DEPTH_M, 0.0, 0.0, yaw, np.zeros(6)]
+
+
+def _run(step: NativeStep, x0: np.ndarray, calls: int) -> None:
+    step.reset(x0)
+    for k in range(calls):
+        step.step(0.1 * k, x0, AHEAD, False)
+
+
+@pytest.mark.parametrize(("controller", "scenario"),
+                         [("nmpc-rt", "pose-fig35"), ("mpc-linear", "mpc-corridor")])
+def test_a_refused_matrix_update_is_sent_again(controller, scenario):
+    """After the solver refused an update of its matrices, the next QP with those same
+    matrices must send them again: the record of what the solver holds follows what it
+    holds. Here the update of the first step after a reset is refused (the hook), the
+    controller reset again and the step repeated: it must plan what a controller with the
+    same history and no refusal plans (its solver holds the earlier run's matrices; a
+    record updated before the update made the repeated step solve with those, off by
+    newtons). mpc-linear: its rows turn with the heading in the corridor (walls), so the
+    other heading of the earlier run gave DAQP other rows."""
+    problem = build_controller(ExportRequest(controller, scenario=scenario)).problem
+    hooked, plain = NativeStep(problem, test_hooks=True), NativeStep(problem)
+    start, earlier = _at(0.5, 0.2, 0.1), _at(-1.0, 0.6, 1.0)
+    for step in (hooked, plain):
+        _run(step, earlier, 3)   # the solver now holds matrices of another state
+    hooked.reset(start)
+    hooked.fail_next_update()
+    code, _ = hooked.step(0.0, start, AHEAD, False)
+    assert code == 1 and hooked.info()[0] == "fallback-hover"
+    plain.reset(start)
+    plain.step(0.0, start, AHEAD, False)
+    for step in (hooked, plain):
+        step.reset(start)
+    (code, thrust), (plain_code, plain_thrust) = (
+        step.step(0.0, start, AHEAD, False) for step in (hooked, plain))
+    assert code == plain_code == 0
+    np.testing.assert_allclose(thrust, plain_thrust, rtol=0.0, atol=TOL_N)
+    np.testing.assert_allclose(hooked.plan()[0], plain.plan()[0], rtol=0.0, atol=TOL_N)
