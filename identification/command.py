@@ -15,15 +15,31 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
-from wievle_ocp.identification.estimate import Z95, Estimate, IdentifySettings, identify, replay
-from wievle_ocp.identification.flight_log import CHANNELS, FlightLog
-from wievle_ocp.identification.logs import MeasurementNoise, add_noise, read_log, sample_rate_hz
-from wievle_ocp.identification.model import parse_fit, with_values
-from wievle_ocp.models.params import VehicleParams, load_params
+import matplotlib
 
-from wievle_ocp.toml_text import toml_value
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs  # noqa: E402
+from wievle_ocp.identification.estimate import (  # noqa: E402
+    Z95,
+    Estimate,
+    IdentifySettings,
+    identify,
+    replay,
+)
+from wievle_ocp.identification.excite import add_parser as add_excite_parser  # noqa: E402
+from wievle_ocp.identification.flight_log import CHANNELS, FlightLog  # noqa: E402
+from wievle_ocp.identification.logs import (  # noqa: E402
+    MeasurementNoise,
+    add_noise,
+    read_log,
+    sample_rate_hz,
+)
+from wievle_ocp.identification.model import parse_fit, with_values  # noqa: E402
+from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
+
+from wievle_ocp.toml_text import toml_value  # noqa: E402
 
 _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
 
@@ -105,11 +121,6 @@ def report_md(rep: dict[str, Any]) -> str:
 def plot_validation(path: Path, log: FlightLog, pred_fit: np.ndarray,
                     pred_preset: np.ndarray, rms: dict[str, float]) -> Path:
     """Predicted (fitted, preset) vs logged, one panel per channel, RMS in the titles."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, axes = plt.subplots(5, 2, figsize=(11, 12), sharex=True)
     for c, (ax, name) in enumerate(zip(axes.T.ravel(), CHANNELS, strict=True)):
         ax.plot(log.t, log.y[:, c], ".", ms=1.5, color="0.5", label="logged")
@@ -175,8 +186,6 @@ def run(args: argparse.Namespace) -> int:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``wievle identify`` and ``wievle excite`` (:mod:`wievle_ocp.identification.excite`)
     on the CLI's subparsers."""
-    from wievle_ocp.identification.excite import add_parser as add_excite_parser
-
     add_excite_parser(sub)
     p = sub.add_parser("identify", help="fit preset parameters to flight logs")
     p.add_argument("logs", nargs="+", metavar="LOG",

@@ -61,6 +61,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import differential_evolution
+from scipy.stats import qmc
 from wievle_ocp.controllers import controller_names
 from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
 from wievle_ocp.identification.estimate import (
@@ -76,6 +78,9 @@ from wievle_ocp.identification.model import parse_fit
 from wievle_ocp.models.params import VehicleParams, load_params
 from wievle_ocp.models.validation import InputError
 
+from wievle_ocp.atomic import atomic_directory, atomic_write_text
+from wievle_ocp.scenario import load_scenario, scenario_from_dict
+from wievle_ocp.simulate import simulate
 from wievle_ocp.toml_text import toml_value
 
 AXES = ("x", "y", "z", "yaw")
@@ -315,9 +320,6 @@ def violations(result: Any, pool: Pool, params: VehicleParams) -> dict[str, floa
 def evaluate(case: tuple[ExciteSettings, Pool, tuple[float, ...]]) -> dict[str, Any]:
     """Simulate one candidate (an executor case): its criterion, violations, information
     [SI] and what the run did (depth range, wall clearance, thrust extremes)."""
-    from wievle_ocp.scenario import scenario_from_dict
-    from wievle_ocp.simulate import simulate
-
     settings, pool, vector = case
     params = load_params(settings.preset)
     fit = parse_fit(params, list(settings.fit))
@@ -355,9 +357,8 @@ def optimise(settings: ExciteSettings, pool: Pool, jobs: int | None = None
     ExciteError
         No candidate stayed within the pool (the message gives the smallest violation).
     """
-    from scipy.optimize import differential_evolution
-    from scipy.stats import qmc
-
+    # deferred: the executor pulls in multiprocessing and tqdm (~30 ms), and this module
+    # is loaded whenever the CLI builds its parser (`wievle --help`)
     from wievle_ocp.executor import CaseFailure, run_cases
 
     params = load_params(settings.preset)
@@ -425,9 +426,6 @@ def expected_ci(best: dict[str, Any], settings: ExciteSettings) -> dict[str, Any
 
 def run(args: argparse.Namespace) -> int:
     """The ``wievle excite`` command."""
-    from wievle_ocp.atomic import atomic_directory, atomic_write_text
-    from wievle_ocp.scenario import load_scenario
-
     names = tuple(n for item in args.fit for n in item.split(",") if n.strip())
     params = load_params(args.preset)
     parse_fit(params, list(names))               # bad names fail before any simulation

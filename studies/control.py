@@ -38,6 +38,7 @@ from wievle_ocp.models.params import load_params  # noqa: E402
 from wievle_ocp.models.validation import InputError  # noqa: E402
 from wievle_ocp.studies import offnominal  # noqa: E402
 
+from wievle_ocp import scenario_draws  # noqa: E402
 from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
 from wievle_ocp.metrics import compute_metrics  # noqa: E402
 from wievle_ocp.atomic import atomic_directory, atomic_write, atomic_write_text  # noqa: E402
@@ -167,7 +168,7 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
     runs = (QUICK_RUNS if quick else DEFAULT_RUNS) if runs is None else runs
     if runs < 0:
         raise ValueError(f"runs: must be >= 0, got {runs}")
-    targets = offnominal.QUICK_TARGETS if quick else offnominal.TARGETS
+    targets = offnominal.QUICK_TARGETS if quick else scenario_draws.TARGETS
     mc_controllers = tuple(mc_controllers or controllers)
     unknown = sorted(set(mc_controllers) - set(controller_names()))
     if unknown:
@@ -191,8 +192,8 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
                         if not isinstance(m, CaseFailure)}
             profile_errors = {mc_controllers[m.case_index]: f"solve-time profile: {m.error}"
                               for m in measured if isinstance(m, CaseFailure)}
-        draws = [d for family in offnominal.FAMILIES
-                 for d in offnominal.draw_family(family, runs, preset, seed, targets,
+        draws = [d for family in scenario_draws.FAMILIES
+                 for d in scenario_draws.draw_family(family, runs, preset, seed, targets,
                                                  offnominal.QUICK_DURATION_S if quick
                                                  else None)]
         mc_cases = [offnominal.McCase(d, c, offnominal.compute_table(profiles[c])
@@ -215,7 +216,7 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
     monte_carlo = {f: {c: offnominal.summarise([r for r in mc_rows if r["family"] == f
                                                 and r["controller"] == c])
                        for c in mc_controllers}
-                   for f in offnominal.FAMILIES} if mc_rows else {}
+                   for f in scenario_draws.FAMILIES} if mc_rows else {}
     conditions = {f: {cond: {c: offnominal.summarise(
         [r for r in mc_rows if r["family"] == f and r["condition"] == cond
          and r["controller"] == c]) for c in mc_controllers}
@@ -228,7 +229,7 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
         "config": {"preset": preset, "quick": quick, "seed": seed, "runs": runs,
                    "controllers": list(controllers), "scenarios": list(scenarios),
                    "mc_controllers": list(mc_controllers),
-                   "targets": list(targets), "slowdown": offnominal.SLOWDOWN,
+                   "targets": list(targets), "slowdown": scenario_draws.SLOWDOWN,
                    "compute_profile": profiles if runs else None},
         "cases": {f"{r['scenario']}/{r['controller']}":
                   {k: v for k, v in r.items() if k != "xy" and k not in TIMING_KEYS}

@@ -8,6 +8,7 @@ import pytest
 from wievle_ocp.models.params import load_params
 from wievle_ocp.studies import control, offnominal
 
+from wievle_ocp import scenario_draws
 from wievle_ocp.cli import main
 from wievle_ocp.scenario import scenario_from_dict
 
@@ -22,7 +23,7 @@ def test_mismatch_draws_stay_in_their_ranges(preset):
     quantities: drag coefficients x [0.7, 1.3], net buoyancy (B - W from VehicleParams)
     within +-1 N, the CG within 1 cm, the 12 V curve on the 12V-curve runs only."""
     model = load_params(preset)
-    draws = offnominal.draw_family("mismatch", 12, preset, seed=5)
+    draws = scenario_draws.draw_family("mismatch", 12, preset, seed=5)
     assert {d.condition for d in draws} == {"preset-curve", "12V-curve"}
     for d in draws:
         sc = _scenario(d)
@@ -39,22 +40,22 @@ def test_mismatch_draws_stay_in_their_ranges(preset):
 
 
 def test_draws_are_seeded_and_shared_by_every_controller():
-    a = offnominal.draw_family("current", 6, "thesis", seed=1)
-    assert a == offnominal.draw_family("current", 6, "thesis", seed=1)
-    assert a != offnominal.draw_family("current", 6, "thesis", seed=2)
+    a = scenario_draws.draw_family("current", 6, "thesis", seed=1)
+    assert a == scenario_draws.draw_family("current", 6, "thesis", seed=1)
+    assert a != scenario_draws.draw_family("current", 6, "thesis", seed=2)
     for d in a:
         speed = float(d.condition.split()[0])
         assert np.linalg.norm(_scenario(d).current) == pytest.approx(speed)
-    failures = offnominal.draw_family("failure", 4, "thesis", seed=0)
+    failures = scenario_draws.draw_family("failure", 4, "thesis", seed=0)
     faults = [_scenario(d).faults[0] for d in failures]
     assert {(f.known, f.health) for f in faults} == {(True, 0.0), (False, 0.0), (True, 0.5),
                                                     (False, 0.5)}
-    assert all(f.at == offnominal.FAULT_AT_S for f in faults)
-    flicker = [d for d in offnominal.draw_family("estimation", 6, "thesis", seed=0)
+    assert all(f.at == scenario_draws.FAULT_AT_S for f in faults)
+    flicker = [d for d in scenario_draws.draw_family("estimation", 6, "thesis", seed=0)
                if d.condition == "gps-flicker"]
     sc = _scenario(flicker[0])
     assert sc.initial_state[2] == 0.0 and sc.reference_steps[0].value[2] == 0.0
-    assert sc.reference_steps[1].at == offnominal.SURFACE_HOLD_S
+    assert sc.reference_steps[1].at == scenario_draws.SURFACE_HOLD_S
 
 
 def test_verdict_names_the_measure_that_separated_the_controllers():
@@ -88,7 +89,7 @@ def test_a_case_that_raises_is_a_row_and_the_study_completes(tmp_path, monkeypat
     assert "error" not in data["cases"]["pose-fig34/pid"]
     bad = [r for r in data["runs"] if r["controller"] == "open-loop"]
     good = [r for r in data["runs"] if r["controller"] == "pid"]
-    assert len(bad) == len(good) == len(offnominal.FAMILIES)
+    assert len(bad) == len(good) == len(scenario_draws.FAMILIES)
     assert all("error" in r and not r["success"] for r in bad)
     assert all("error" not in r for r in good)
     assert data["monte_carlo"]["current"]["open-loop"]["errors"] == 1
@@ -123,17 +124,17 @@ def test_quick_study_every_family_and_dask_gives_the_same_report(tmp_path, monke
     assert main(["study", "control", "--quick", "--jobs", "2", "--out", str(first)]) == 0
     data = json.loads((first / "report.json").read_text())
     md = (first / "report.md").read_text()
-    assert set(data["monte_carlo"]) == set(offnominal.FAMILIES)
+    assert set(data["monte_carlo"]) == set(scenario_draws.FAMILIES)
     keys = {"runs", "success_rate", "final_error_m_p50", "final_error_m_p95",
             "max_depth_deviation_m_p95", "settling_time_s_p50"}
-    for family in offnominal.FAMILIES:
+    for family in scenario_draws.FAMILIES:
         assert set(data["monte_carlo"][family]) == set(control.QUICK_CONTROLLERS)
         for stats in data["monte_carlo"][family].values():
             assert keys <= set(stats) and stats["runs"] == control.QUICK_RUNS
             assert 0.0 <= stats["success_rate"] <= 1.0
         assert (first / f"mc_{family}.png").stat().st_size > 10_000
         assert f"### {family}" in md
-    assert [v["family"] for v in data["verdict"]] == list(offnominal.FAMILIES)
+    assert [v["family"] for v in data["verdict"]] == list(scenario_draws.FAMILIES)
     for v in data["verdict"]:
         assert {"family", "best", "runner_up", "margin"} <= set(v)
         assert v["best"] in control.QUICK_CONTROLLERS and v["best"] != v["runner_up"]

@@ -31,8 +31,15 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from wievle_ocp.tuning.cost import (
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.optimize import differential_evolution  # noqa: E402
+from scipy.stats import qmc  # noqa: E402
+from wievle_ocp.models.params import load_params  # noqa: E402
+from wievle_ocp.tuning.cost import (  # noqa: E402
     TUNING_SET,
     VALIDATION_SET,
     CostWeights,
@@ -40,20 +47,26 @@ from wievle_ocp.tuning.cost import (
     check_names,
     fly,
     run_cost,
-    scenario_raw,
 )
-from wievle_ocp.tuning.space import CONTROLLERS, TuneError, TuningSpace, check_file, tuning_space
+from wievle_ocp.tuning.space import (  # noqa: E402
+    CONTROLLERS,
+    TuneError,
+    TuningSpace,
+    check_file,
+    tuning_space,
+)
+
+from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
+from wievle_ocp.scenario_draws import base_raw, draw_family  # noqa: E402
 
 Scenarios = list[tuple[str, str]]     # (label, scenario tables as JSON)
 
 
 def scenario_set(names: list[str], preset: str, mismatch: int, seed: int) -> Scenarios:
     """The named built-in scenarios on ``preset`` and ``mismatch`` draws of the off-nominal
-    study's mismatch family (:func:`wievle_ocp.studies.offnominal.draw_family`) on their targets."""
-    out = [(n, json.dumps(scenario_raw(n, preset), sort_keys=True)) for n in names]
+    study's mismatch family (:func:`wievle_ocp.scenario_draws.draw_family`) on their targets."""
+    out = [(n, json.dumps(base_raw(n, preset), sort_keys=True)) for n in names]
     if mismatch:
-        from wievle_ocp.studies.offnominal import draw_family
-
         for d in draw_family("mismatch", mismatch, preset, seed, targets=tuple(names)):
             out.append((f"{d.target}-mismatch-{d.run}", d.scenario_json))
     return out
@@ -63,6 +76,8 @@ def evaluate(space: TuningSpace, vectors: list[np.ndarray], scenarios: Scenarios
              weights: CostWeights, jobs: int | None, first: int, label: str
              ) -> list[dict[str, Any]]:
     """Fly every candidate on every scenario; per candidate its mean cost and its runs."""
+    # deferred: the executor pulls in multiprocessing and tqdm (~30 ms), and this module
+    # is loaded whenever the CLI builds its parser (`wievle --help`)
     from wievle_ocp.executor import CaseFailure, run_cases
 
     trials = [Trial(first + i, name, raw, space.controller, space.file_name,
@@ -98,9 +113,6 @@ def search(space: TuningSpace, scenarios: Scenarios, weights: CostWeights, trial
            seed: int, jobs: int | None) -> list[dict[str, Any]]:
     """Differential evolution over the knobs; every candidate evaluated, in order (the
     shipped tuning is candidate 0)."""
-    from scipy.optimize import differential_evolution
-    from scipy.stats import qmc
-
     bounds = space.bounds()
     population, generations = budget(trials, len(bounds))
     rng = np.random.default_rng(seed)
@@ -128,11 +140,6 @@ def search(space: TuningSpace, scenarios: Scenarios, weights: CostWeights, trial
 
 def plot_history(path: Path, history: list[dict[str, Any]], shipped: float) -> Path:
     """Cost of every candidate and the running best, against the candidate index."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     cost = np.array([r["cost"] for r in history])
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogy(cost, ".", color="0.5", label="candidate")
@@ -212,10 +219,6 @@ def without_shared_penalties(pairs: list[tuple[dict[str, float], dict[str, float
 
 def run(args: argparse.Namespace) -> int:
     """The ``wievle tune`` command."""
-    from wievle_ocp.models.params import load_params
-
-    from wievle_ocp.atomic import atomic_directory, atomic_write_text
-
     # the shipped tuning of a parameter file is its preset's (controllers look it up by
     # params.name): a fitted.toml of `wievle identify` starts from its base's gains
     space = tuning_space(args.controller, load_params(args.preset).name)

@@ -22,12 +22,16 @@ from __future__ import annotations
 import json
 import math
 import tempfile
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wievle_ocp.scenario import SCENARIO_DIR, scenario_names
+from wievle_ocp.tuning.space import TuneError
+
+from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.scenario import scenario_from_dict, scenario_names
+from wievle_ocp.scenario_draws import base_raw
+from wievle_ocp.simulate import simulate
 
 # default sets: tuning on the thesis poses, the 30 m move and the current; validation on
 # what tuning never flies (another pose, the corridor with its walls, the long yaw turn)
@@ -107,15 +111,6 @@ def run_cost(metrics: dict[str, Any] | None, duration_s: float,
     return terms
 
 
-def scenario_raw(name: str, preset: str) -> dict[str, Any]:
-    """A built-in scenario's tables, flown with ``preset`` and without its controller
-    (the tuned one flies it)."""
-    raw = tomllib.loads((SCENARIO_DIR / f"{name}.toml").read_text())
-    raw.pop("controller", None)
-    raw["preset"] = preset
-    return raw
-
-
 def check_names(names: list[str], flag: str) -> None:
     """Every name a built-in pose scenario.
 
@@ -123,13 +118,11 @@ def check_names(names: list[str], flag: str) -> None:
     ------
     TuneError
     """
-    from wievle_ocp.tuning.space import TuneError
-
     known = scenario_names()
     for n in names:
         if n not in known:
             raise TuneError(f"{flag}: {n!r}: not a built-in scenario (`wievle scenarios`)")
-        if scenario_raw(n, "physical")["reference"]["kind"] != "pose":
+        if base_raw(n, "physical")["reference"]["kind"] != "pose":
             raise TuneError(f"{flag}: {n!r}: not a pose scenario (the tuned controllers "
                             "fly pose references)")
 
@@ -168,10 +161,6 @@ class Trial:
 
 def fly(trial: Trial) -> dict[str, Any]:
     """Fly one trial (an executor case): the run's cost terms and its key metrics."""
-    from wievle_ocp.metrics import compute_metrics
-    from wievle_ocp.scenario import scenario_from_dict
-    from wievle_ocp.simulate import simulate
-
     raw = json.loads(trial.scenario_json)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / trial.file_name
