@@ -224,7 +224,7 @@ def select_vehicle(path: Path, decoded: list[tuple[float, mav.MAVLink_message]],
     found = ", ".join(
         f"({s}, {c}) {_enum_name('MAV_TYPE', kind)}/{_enum_name('MAV_AUTOPILOT', ap)}"
         for (s, c), (kind, ap) in sorted(seen.items())) or "no HEARTBEAT at all"
-    which = "a submarine autopilot" + (f" of system {sysid}" if sysid is not None else "")
+    which = "submarine autopilot" + (f" of system {sysid}" if sysid is not None else "")
     problem = f"no {which}" if not subs else \
         f"{len(subs)} submarine autopilots (choose one with --sysid)"
     raise LogError(f"{path}: {problem} (a HEARTBEAT of type SUBMARINE from an autopilot); "

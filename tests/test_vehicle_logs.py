@@ -1,0 +1,297 @@
+"""Reading real vehicle logs (wievle_ocp.vehicle_logs, ``wievle log info``).
+
+The three BlueROV2 logs (ArduSub 4.1.0 / 4.1.1, two telemetry logs and a DataFlash log)
+are read from the shared data folder beside the repository (``../shared/data/ardusub``,
+its README gives their provenance), or from ``$WIEVLE_ARDUSUB_LOGS``; the tests that need
+them skip where they are absent. Each fact is checked against an independent reading:
+pymavlink's own robust parse loop (``mavutil.mavlink_connection(robust_parsing=True)``:
+``BAD_DATA`` for a failed frame, sources from the frame headers) and its DataFlash reader.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+from collections import Counter
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import DFReader, mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+from wievle_ocp.vehicle_logs import read_log
+
+from wievle_ocp.cli import main
+
+LOGS = Path(os.environ.get("WIEVLE_ARDUSUB_LOGS",
+                           Path(__file__).parents[2] / "shared" / "data" / "ardusub"))
+TLOG_411 = "ardusub-4.1.1-small.tlog"
+TLOG_2023 = "ardusub-4.1.0-2023-04-18.tlog"
+BIN = "ardusub-4.1.0-small.BIN"
+EXPECTED = {  # the logs' README and their own STATUSTEXT / parameters
+    TLOG_411: ("ArduSub V4.1.1", "VECTORED_6DOF", 8),
+    TLOG_2023: ("ArduSub V4.1.0", "VECTORED_6DOF", 8),
+    BIN: ("ArduSub V4.1.0", "VECTORED", 6),
+}
+
+
+def _path(name: str) -> Path:
+    path = LOGS / name
+    if not path.is_file():
+        pytest.skip(f"{path}: the real ArduSub logs are not here (shared/data/ardusub beside "
+                    "the repository, or set WIEVLE_ARDUSUB_LOGS to their folder)")
+    return path
+
+
+def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@cache
+def _oracle_tlog(path: Path) -> dict:
+    """pymavlink's own reading: bad frames, frames per source, the vehicle's first and last
+    time_boot_ms and its message counts."""
+    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    bad, unknown, sources, counts = 0, 0, Counter(), Counter()
+    heartbeats, boot = {}, []
+    while (msg := conn.recv_msg()) is not None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            bad += 1
+            continue
+        if kind.startswith("UNKNOWN_"):
+            unknown += 1
+            continue
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        sources[src] += 1
+        counts[src, kind] += 1
+        if kind == "HEARTBEAT":
+            heartbeats[src] = (msg.type, msg.autopilot)
+        if src == (1, 1) and hasattr(msg, "time_boot_ms"):
+            boot.append(msg.time_boot_ms * 1e-3)
+    vehicle = [s for s, (kind, ap) in heartbeats.items()
+               if kind == mav.MAV_TYPE_SUBMARINE and ap != mav.MAV_AUTOPILOT_INVALID]
+    return {"bad": bad, "unknown": unknown, "sources": sources, "vehicle": vehicle,
+            "duration_s": max(boot) - min(boot),
+            "counts": {k: n for (s, k), n in counts.items() if s == (1, 1)}}
+
+
+@cache
+def _info(path: Path, folder: Path) -> dict:
+    code = main(["log", "info", str(path), "--json", str(folder / f"{path.name}.json")])
+    assert code == 0
+    return json.loads((folder / f"{path.name}.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def json_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("log-info")
+
+
+@pytest.mark.parametrize("name", [TLOG_411, TLOG_2023, BIN])
+def test_info_firmware_frame_motors(name: str, json_dir: Path) -> None:
+    info = _info(_path(name), json_dir)
+    firmware, frame, motors = EXPECTED[name]
+    assert info["firmware"].startswith(firmware)
+    assert (info["frame"], info["motors"]) == (frame, motors)
+    assert info["motor_channels"] == list(range(1, motors + 1))   # SERVO1..n_FUNCTION 33..
+
+
+@pytest.mark.parametrize("name", [TLOG_411, TLOG_2023])
+def test_info_tlog_against_pymavlink(name: str, json_dir: Path) -> None:
+    """Skipped frames, sources, duration and message counts as pymavlink's own robust
+    parse counts them."""
+    path = _path(name)
+    info, ref = _info(path, json_dir), _oracle_tlog(path)
+    assert ref["vehicle"] == [(1, 1)] and info["vehicle"] == {"system": 1, "component": 1}
+    skipped = info["skipped_frames"]
+    assert skipped.get("bad_crc", 0) + skipped.get("bad_frame", 0) == ref["bad"]
+    assert skipped.get("unknown_message", 0) == ref["unknown"]
+    assert skipped["other_source"] == sum(n for s, n in ref["sources"].items() if s != (1, 1))
+    assert {(s["system"], s["component"]): s["frames"] for s in info["sources"]} == \
+        dict(ref["sources"])
+    # every bad frame is a foreign component's (the README: camera, BlueOS, ground station)
+    assert all((s["system"], s["component"]) != (1, 1)
+               for s in info["skipped_by_source"] if s["reason"] == "bad_crc")
+    assert abs(info["duration_s"] - ref["duration_s"]) < 1.0
+    for kind in ("ATTITUDE", "SERVO_OUTPUT_RAW", "SCALED_PRESSURE2", "VFR_HUD", "PARAM_VALUE"):
+        assert info["messages"][kind]["count"] == ref["counts"][kind]
+
+
+def test_info_dataflash_against_dfreader(json_dir: Path) -> None:
+    path = _path(BIN)
+    info = _info(path, json_dir)
+    reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    times, counts = [], Counter()
+    while (msg := reader.recv_msg()) is not None:
+        counts[msg.get_type()] += 1
+        if "TimeUS" in msg.get_fieldnames():
+            times.append(msg.TimeUS * 1e-6)
+    assert abs(info["duration_s"] - (max(times) - min(times))) < 1.0
+    assert info["messages"]["ATT"]["count"] == counts["ATT"]
+    assert info["messages"]["RCOU"]["count"] == counts["RCOU"]
+    assert info["ground_pressure_pa"] == 97760.0 and not info["ground_pressure_assumed"]
+
+
+@cache
+def _log(name: str):
+    return read_log(_path(name))
+
+
+def test_depth_2023_at_the_surface() -> None:
+    """The 2023 vehicle never leaves the surface (VFR_HUD alt 0 throughout): depth from the
+    pressure with the logged BARO2_GND_PRESS (103210 Pa) stays within 5 cm of it, where
+    the assumed 101325 Pa gives 0.19 m."""
+    log = _log(TLOG_2023)
+    z = log.channels.depth["z"]
+    assert len(z) == _oracle_tlog(_path(TLOG_2023))["counts"]["SCALED_PRESSURE2"]
+    assert np.max(np.abs(z)) < 0.05
+
+
+def test_depth_411_agrees_with_ardusub() -> None:
+    """The 4.1.1 log's depth against ArduSub's own estimate (LOCAL_POSITION_NED z, the EKF
+    at 3 Hz): median difference within 0.1 m, on the autopilot clock."""
+    log = _log(TLOG_411)
+    depth = log.channels.depth
+    ekf = log.messages["LOCAL_POSITION_NED"]
+    inside = (depth.t >= ekf.t[0]) & (depth.t <= ekf.t[-1])
+    est = np.interp(depth.t[inside], ekf.t, ekf["z"])
+    assert inside.sum() > 500
+    assert np.median(np.abs(depth["z"][inside] - est)) < 0.1
+
+
+def _one_error_line(code: int, err: str, path: Path) -> None:
+    lines = err.strip().splitlines()
+    errors = [ln for ln in lines if not ln.startswith("wievle: warning:")]
+    assert code == 2 and len(errors) == 1, err
+    assert errors[0].startswith(f"wievle: error: {path}: ")
+    assert "Traceback" not in err
+
+
+def test_bad_files_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    text = tmp_path / "notes.tlog"
+    text.write_text("this is not a log\n" * 200)
+    for path, problem in ((tmp_path / "missing.tlog", "file not found"),
+                          (empty, "empty file"), (text, "not a MAVLink telemetry log")):
+        code, _, err = _cli(capsys, "log", "info", str(path))
+        _one_error_line(code, err, path)
+        assert problem in err
+
+
+def test_truncated_and_corrupted_tlog(tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """A log cut mid-frame reads up to the cut (one truncated record counted); random bytes
+    inserted cost at most the records they land in and the one after."""
+    data = _path(TLOG_411).read_bytes()
+    ref = _oracle_tlog(_path(TLOG_411))["counts"]
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(data[:len(data) // 2 + 7])
+    code, _, err = _cli(capsys, "log", "info", str(cut), "--json", str(tmp_path / "cut.json"))
+    assert code == 0, err
+    info = json.loads((tmp_path / "cut.json").read_text())
+    assert info["skipped_frames"]["truncated"] == 1
+    assert 0 < info["messages"]["ATTITUDE"]["count"] < ref["ATTITUDE"]
+
+    rng = np.random.default_rng(23)
+    spots = np.sort(rng.choice(len(data), size=20, replace=False))
+    corrupt = bytearray(data)
+    for at in spots[::-1]:
+        corrupt[at:at] = rng.integers(0, 256, size=int(rng.integers(1, 40))).astype(
+            np.uint8).tobytes()
+    bad = tmp_path / "corrupt.tlog"
+    bad.write_bytes(bytes(corrupt))
+    code, _, err = _cli(capsys, "log", "info", str(bad), "--json", str(tmp_path / "bad.json"))
+    assert code == 0, err
+    info = json.loads((tmp_path / "bad.json").read_text())
+    kept = sum(m["count"] for m in info["messages"].values())
+    assert kept >= sum(ref.values()) - 2 * len(spots)
+    assert info["firmware"].startswith("ArduSub V4.1.1") and info["motors"] == 8
+
+
+def test_truncated_and_corrupted_dataflash(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    data = _path(BIN).read_bytes()
+    rng = np.random.default_rng(5)
+    corrupt = bytearray(data)
+    for at in np.sort(rng.choice(len(data), size=20, replace=False))[::-1]:
+        corrupt[at:at] = rng.integers(0, 256, size=16).astype(np.uint8).tobytes()
+    for name, content in (("cut.BIN", data[:len(data) // 2 + 5]), ("corrupt.BIN",
+                                                                  bytes(corrupt))):
+        path = tmp_path / name
+        path.write_bytes(content)
+        code, out, err = _cli(capsys, "log", "info", str(path))
+        if code == 0:
+            assert "ArduSub V4.1.0" in out and "Traceback" not in err
+        else:
+            _one_error_line(code, err, path)
+
+
+def _write_tlog(path: Path, records: list[tuple[float, tuple[int, int], object]]) -> Path:
+    """A tlog of (arrival [s], (system, component), message) records, packed by
+    pymavlink's encoder."""
+    out = bytearray()
+    for arrival, (system, component), msg in records:
+        link = mav.MAVLink(None, srcSystem=system, srcComponent=component)
+        out += struct.pack(">Q", int(round((1.7e9 + arrival) * 1e6))) + msg.pack(link)
+    path.write_bytes(bytes(out))
+    return path
+
+
+def _heartbeat(kind: int) -> object:
+    return mav.MAVLink_heartbeat_message(kind, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0,
+                                         mav.MAV_STATE_ACTIVE, 3)
+
+
+@pytest.mark.filterwarnings("ignore:.*not in the log")
+@pytest.mark.filterwarnings("ignore:.*no output channel is a motor")
+def test_no_submarine_is_refused_naming_what_was_found(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    records = [(0.1 * k, (1, 1), _heartbeat(mav.MAV_TYPE_QUADROTOR)) for k in range(3)]
+    records += [(0.05 + 0.1 * k, (1, 1), mav.MAVLink_attitude_message(100 * k, 0, 0, 0, 0, 0,
+                                                                      0)) for k in range(3)]
+    path = _write_tlog(tmp_path / "quad.tlog", records)
+    code, _, err = _cli(capsys, "log", "info", str(path))
+    _one_error_line(code, err, path)
+    assert "no submarine autopilot" in err and "(1, 1) QUADROTOR/ARDUPILOTMEGA" in err
+
+    two = _write_tlog(tmp_path / "two.tlog", [
+        (0.0, (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE)),
+        (0.0, (2, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE)),
+        (0.1, (2, 1), mav.MAVLink_attitude_message(5000, 0, 0, 0, 0, 0, 0))])
+    code, _, err = _cli(capsys, "log", "info", str(two))
+    _one_error_line(code, err, two)
+    assert "2 submarine autopilots" in err and "--sysid" in err
+    assert read_log(two, sysid=2).vehicle == (2, 1)
+
+
+def test_autopilot_clock(tmp_path: Path) -> None:
+    """SERVO_OUTPUT_RAW's uint32 time_usec across its 2^32 us wrap, and VFR_HUD (no
+    autopilot time) placed through the arrival clock, both land on the boot clock; the
+    arrival clock here runs 1000 s off the boot clock with 0-30 ms of link latency."""
+    rng = np.random.default_rng(1)
+    boot = 4290.0 + 0.1 * np.arange(100)               # crosses 2^32 us = 4294.967 s
+    latency = rng.uniform(0.0, 0.03, size=boot.size)
+    records = [(1000.0 + boot[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
+    for b, lat in zip(boot, latency, strict=True):
+        arrival = 1000.0 + b + lat
+        records += [
+            (arrival, (1, 1), mav.MAVLink_attitude_message(int(round(b * 1e3)), 0, 0, 0, 0,
+                                                           0, 0)),
+            (arrival, (1, 1), mav.MAVLink_servo_output_raw_message(
+                int(round(b * 1e6)) & 0xFFFFFFFF, 0, *([1500] * 16))),
+            (arrival, (1, 1), mav.MAVLink_vfr_hud_message(0, 0, 0, 0, -b, 0))]
+    with pytest.warns(UserWarning, match=r"tared at 101325 Pa \(ASSUMED\)"):
+        log = read_log(_write_tlog(tmp_path / "clock.tlog", records))
+    servo = log.messages["SERVO_OUTPUT_RAW"]
+    assert np.allclose(servo.t, boot, atol=1e-6)
+    hud = log.messages["VFR_HUD"]
+    order = np.argsort(-hud["alt"])                    # alt = -boot: the instant written
+    assert np.all(np.abs(hud.t[order] - boot) <= 0.031)
+    assert log.duration_s == pytest.approx(boot[-1] - boot[0], abs=0.05)
+
