@@ -36,6 +36,8 @@ EXPECTED = {  # the logs' README and their own STATUSTEXT / parameters
     BIN: ("ArduSub V4.1.0", "VECTORED", 6),
 }
 
+GROUND_PA = {TLOG_411: 101480.0, TLOG_2023: 103210.0, BIN: 97760.0}  # BARO2_GND_PRESS
+
 
 def _path(name: str) -> Path:
     path = LOGS / name
@@ -99,6 +101,10 @@ def test_info_firmware_frame_motors(name: str, json_dir: Path) -> None:
     assert info["firmware"].startswith(firmware)
     assert (info["frame"], info["motors"]) == (frame, motors)
     assert info["motor_channels"] == list(range(1, motors + 1))   # SERVO1..n_FUNCTION 33..
+    # the depth sensor is BARO_PRIMARY = 1, the external Bar30, with its logged pressure
+    assert info["ground_pressure_pa"] == GROUND_PA[name]
+    assert not info["ground_pressure_assumed"]
+    assert info["depth_sensor"] == ("BARO[1]" if name == BIN else "SCALED_PRESSURE2")
 
 
 @pytest.mark.parametrize("name", [TLOG_411, TLOG_2023])
@@ -134,7 +140,6 @@ def test_info_dataflash_against_dfreader(json_dir: Path) -> None:
     assert abs(info["duration_s"] - (max(times) - min(times))) < 1.0
     assert info["messages"]["ATT"]["count"] == counts["ATT"]
     assert info["messages"]["RCOU"]["count"] == counts["RCOU"]
-    assert info["ground_pressure_pa"] == 97760.0 and not info["ground_pressure_assumed"]
 
 
 @cache
@@ -272,26 +277,25 @@ def test_no_submarine_is_refused_naming_what_was_found(
 
 def test_autopilot_clock(tmp_path: Path) -> None:
     """SERVO_OUTPUT_RAW's uint32 time_usec across its 2^32 us wrap, and VFR_HUD (no
-    autopilot time) placed through the arrival clock, both land on the boot clock; the
-    arrival clock here runs 1000 s off the boot clock with 0-30 ms of link latency."""
+    autopilot time) placed through the arrival clock, both land on the boot clock. The
+    ground station's clock here runs 1000 s off the autopilot's and drifts by 100 ppm
+    (20 ms over the 200 s), with 0-5 ms of link latency."""
     rng = np.random.default_rng(1)
-    boot = 4290.0 + 0.1 * np.arange(100)               # crosses 2^32 us = 4294.967 s
-    latency = rng.uniform(0.0, 0.03, size=boot.size)
-    records = [(1000.0 + boot[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
-    for b, lat in zip(boot, latency, strict=True):
-        arrival = 1000.0 + b + lat
+    boot = 4200.0 + 0.1 * np.arange(2000)              # crosses 2^32 us = 4294.967 s
+    arrival = 1000.0 + boot * (1.0 + 1e-4) + rng.uniform(0.0, 0.005, size=boot.size)
+    records = [(arrival[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
+    for b, a in zip(boot, arrival, strict=True):
         records += [
-            (arrival, (1, 1), mav.MAVLink_attitude_message(int(round(b * 1e3)), 0, 0, 0, 0,
-                                                           0, 0)),
-            (arrival, (1, 1), mav.MAVLink_servo_output_raw_message(
+            (a, (1, 1), mav.MAVLink_attitude_message(int(round(b * 1e3)), 0, 0, 0, 0, 0, 0)),
+            (a, (1, 1), mav.MAVLink_servo_output_raw_message(
                 int(round(b * 1e6)) & 0xFFFFFFFF, 0, *([1500] * 16))),
-            (arrival, (1, 1), mav.MAVLink_vfr_hud_message(0, 0, 0, 0, -b, 0))]
+            (a, (1, 1), mav.MAVLink_vfr_hud_message(0, 0, 0, 0, -b, 0))]
     with pytest.warns(UserWarning, match=r"tared at 101325 Pa \(ASSUMED\)"):
         log = read_log(_write_tlog(tmp_path / "clock.tlog", records))
     servo = log.messages["SERVO_OUTPUT_RAW"]
-    assert np.allclose(servo.t, boot, atol=1e-6)
+    assert np.max(np.abs(servo.t - boot)) < 1e-6
     hud = log.messages["VFR_HUD"]
     order = np.argsort(-hud["alt"])                    # alt = -boot: the instant written
-    assert np.all(np.abs(hud.t[order] - boot) <= 0.031)
-    assert log.duration_s == pytest.approx(boot[-1] - boot[0], abs=0.05)
-
+    # latency (5 ms) + the drift within one 10 s window of the mapping (1 ms)
+    assert np.max(np.abs(hud.t[order] - boot)) < 0.007
+    assert log.duration_s == pytest.approx(boot[-1] - boot[0], abs=0.01)
