@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,9 +40,11 @@ from wievle_ocp.models.validation import InputError  # noqa: E402
 from wievle_ocp.studies import offnominal  # noqa: E402
 
 from wievle_ocp import scenario_draws  # noqa: E402
-from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
-from wievle_ocp.metrics import compute_metrics  # noqa: E402
 from wievle_ocp.atomic import atomic_directory, atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
+from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
+from wievle_ocp.metrics import compute_metrics  # noqa: E402
+from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario import load_scenario  # noqa: E402
 from wievle_ocp.simulate import simulate  # noqa: E402
 
@@ -255,9 +258,9 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
             paths.append(_plot_corridor(rows, stage))
         paths += [_plot_family(f, mc_rows, mc_controllers, stage) for f in monte_carlo]
         paths.append(atomic_write_text(stage / "report.json",
-                                       json.dumps(data, indent=2) + "\n"))
+                                       json.dumps(with_version(data), indent=2) + "\n"))
         paths.append(atomic_write_text(stage / "timing.json",
-                                       json.dumps(timing, indent=2) + "\n"))
+                                       json.dumps(with_version(timing), indent=2) + "\n"))
         if profiles is not None:
             paths.append(atomic_write_text(stage / "compute_profile.json",
                                            json.dumps(profiles, indent=2) + "\n"))
@@ -391,10 +394,6 @@ def translate_lines(rows: list[dict[str, Any]]) -> list[str]:
             + depths + remark]
 
 
-def _pct(v: float) -> str:
-    return f"{v * 100:.0f} %"
-
-
 def _verdict_lines(data: dict[str, Any]) -> list[str]:
     cfg = data["config"]
     lines = ["## Verdict: which controller where", "",
@@ -441,7 +440,7 @@ def _monte_carlo_lines(data: dict[str, Any], timing: dict[str, Any]) -> list[str
             err = f" ({s['errors']} raised)" if s["errors"] else ""
             t = ms.get(c)
             lines.append(
-                f"| {c} | {_pct(s['success_rate'])} of {s['runs']}{err} | "
+                f"| {c} | {percent(s['success_rate'])} of {s['runs']}{err} | "
                 + " | ".join(pair(s, k) for k in offnominal.SUMMARY_METRICS)
                 + f" | {gave} | "
                 + ("-" if t is None else f"{_fmt(t['p50'])} / {_fmt(t['p95'])}") + " |")
@@ -462,7 +461,7 @@ def _monte_carlo_lines(data: dict[str, Any], timing: dict[str, Any]) -> list[str
             for t in targets) + "."]
         by_cond = data["conditions"][family]
         lines += ["", "Success by condition: "
-                  + "; ".join(f"{cond}: " + ", ".join(f"{c} {_pct(s['success_rate'])}"
+                  + "; ".join(f"{cond}: " + ", ".join(f"{c} {percent(s['success_rate'])}"
                                                       for c, s in by_c2.items())
                               for cond, by_c2 in by_cond.items()) + ".", "",
                   f"![{family}](mc_{family}.png)", ""]
@@ -562,3 +561,64 @@ def _plot_family(family: str, mc_rows: Sequence[dict[str, Any]],
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=100))
     plt.close(fig)
     return path
+
+
+# --------------------------------------------------------------------------- index
+
+def _case_name(c: dict[str, Any]) -> str:
+    return f"{c['scenario']}/{c['controller']}"
+
+
+def index_headlines(folder: Path) -> list[str]:
+    """The report's lines in ``results/index.md``, from its report.json: cases and
+    failures, final position errors, the deepest wall violation, the Monte Carlo success
+    rates and the verdict table (when the study ran them)."""
+    data = load_json(folder / "report.json")
+    cases = [v for v in data.get("cases", {}).values()
+             if isinstance(v, dict) and "scenario" in v and "controller" in v]
+    done = [c for c in cases if "error" not in c]
+    lines = []
+    if cases:
+        n_s = len({c["scenario"] for c in cases})
+        n_c = len({c["controller"] for c in cases})
+        failed = [f"`{_case_name(c)}`" for c in cases if "error" in c]
+        lines.append(f"- {len(cases)} cases ({n_s} scenarios x {n_c} controllers), "
+                     f"{len(failed)} failed" + (f": {', '.join(failed)}." if failed else "."))
+    errors = [(c["final_position_error_m"], _case_name(c)) for c in done
+              if c.get("final_position_error_m") is not None]
+    if errors:
+        worst, where = max(errors)
+        median = statistics.median(e for e, _ in errors)
+        lines.append(f"- Final position error: median {prose_number(median)} m over "
+                     f"{len(errors)} cases, worst {prose_number(worst)} m (`{where}`).")
+    walls = [(c["max_wall_violation_m"], _case_name(c)) for c in done
+             if c.get("max_wall_violation_m") is not None]
+    if walls:
+        deepest, where = max(walls)
+        clear = sum(v <= WALL_CLEAR_M for v, _ in walls)
+        lines.append(f"- Walls: {clear} of {len(walls)} cases kept the hull out "
+                     f"(< {WALL_CLEAR_M} m); deepest {prose_number(deepest)} m (`{where}`).")
+    if data.get("monte_carlo"):
+        lines.append(_monte_carlo_headline(data["monte_carlo"]))
+    if data.get("verdict"):
+        lines += ["", "| family | best | runner-up | margin |", "|---|---|---|---|"]
+        for v in data["verdict"]:
+            best, runner_up, margin = v["best"], v.get("runner_up") or "-", v["margin"]
+            margin = prose_number(margin) if isinstance(margin, float) else margin
+            lines.append(f"| {v['family']} | {best} | {runner_up} | {margin} |")
+    return lines or ["No cases in report.json."]
+
+
+def _monte_carlo_headline(mc: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """One line: families, controllers, runs and the range of the success rates."""
+    rates = [(r["success_rate"], f"{family}/{controller}")
+             for family, by_controller in mc.items() for controller, r in by_controller.items()]
+    runs = sum(r["runs"] for by_controller in mc.values() for r in by_controller.values())
+    controllers = {c for by_controller in mc.values() for c in by_controller}
+    (low, low_at), (high, high_at) = min(rates), max(rates)
+    return (f"- Monte Carlo: {len(mc)} families x {len(controllers)} controllers, {runs} runs; "
+            f"success rate from {percent(low)} (`{low_at}`) to {percent(high)} (`{high_at}`).")
+
+
+#: ``results/control`` and one ``results/control-PRESET`` per other vehicle preset.
+INDEX_SUMMARY = ReportSummary("control", index_headlines, variants=True)

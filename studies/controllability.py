@@ -39,6 +39,8 @@ from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
 from wievle_ocp.models.trim import HOVER_DEPTH_M, trim  # noqa: E402
 
 from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.index import ReportSummary, load_json  # noqa: E402
+from wievle_ocp.provenance import VERSION_KEY, with_version  # noqa: E402
 
 K_M_SWEEP = np.linspace(0.0, 0.15, 16)
 CANT_SWEEP_DEG = np.linspace(0.0, 20.0, 11)
@@ -153,7 +155,8 @@ def _dof_json(rep: ControllabilityReport, gram: GramianReport) -> dict[str, Any]
 
 
 def to_json(analyses: dict[str, PresetAnalysis]) -> dict[str, Any]:
-    """``report.json`` content: per preset name, the keys documented in the README."""
+    """``report.json`` content: per preset name, the keys documented in the README
+    (:func:`write_report` adds the ``"version"`` field and the yaw sweeps)."""
     return {
         name: {
             "hover_trim_thrust_n": a.trim_thrust.tolist(),
@@ -435,6 +438,28 @@ def write_report(presets: list[str], out_dir: Path, horizon_s: float = 5.0) -> l
     paths = [plot_poles(analyses, out_dir), plot_gramian(analyses, out_dir),
              plot_wrench_slices(analyses, out_dir)]
     paths += [plot_yaw_sweep(n, s, out_dir) for n, s in sweeps.items()]
-    paths.append(atomic_write_text(out_dir / "report.json", json.dumps(data, indent=2) + "\n"))
+    paths.append(atomic_write_text(out_dir / "report.json",
+                                   json.dumps(with_version(data), indent=2) + "\n"))
     paths.append(atomic_write_text(out_dir / "report.md", to_markdown(analyses, sweeps)))
     return paths
+
+
+def index_headlines(folder: Path) -> list[str]:
+    """The report's lines in ``results/index.md``, from its report.json: per preset, the
+    6-DOF and 4-DOF controllable ranks, whether the 6-DOF model is stabilisable, the surge
+    thrust left at hover."""
+    data = load_json(folder / "report.json")
+    lines = []
+    for preset, a in data.items():
+        if preset == VERSION_KEY:
+            continue
+        d6, d4 = a["dof6"], a["dof4"]
+        stab = "stabilisable" if d6["stabilisable"] else "NOT stabilisable"
+        lines.append(f"- `{preset}`: 6-DOF controllable rank {d6['controllable_rank']} of "
+                     f"{d6['n_states']} ({stab}), 4-DOF {d4['controllable_rank']} of "
+                     f"{d4['n_states']}; surge thrust left at hover "
+                     f"{a['attainable_at_hover_n']['surge']:.1f} N.")
+    return lines or ["No presets in report.json."]
+
+
+INDEX_SUMMARY = ReportSummary("controllability", index_headlines)

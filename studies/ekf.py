@@ -70,8 +70,11 @@ from wievle_ocp.estimation.sensors import (  # noqa: E402
 from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
 
 from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
-from wievle_ocp.progress import Progress  # noqa: E402
+from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
+from wievle_ocp.progress import Progress, format_duration  # noqa: E402
+from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
+from wievle_ocp.simulate import simulate  # noqa: E402
 
 PRESET = "physical"
 SURFACE_S = 30.0          # at the surface with GPS before diving [s]
@@ -208,8 +211,6 @@ class Truth:
 
 def truth_trajectory(name: str, quick: bool = False) -> Truth:
     """Fly a mission once in the harness (truth-state ``pid``) and keep its states."""
-    from wievle_ocp.simulate import simulate
-
     scenario = truth_scenario(name, quick)
     result = simulate(scenario)
     params = scenario.vehicle_params()
@@ -764,9 +765,34 @@ def write_report(out_dir: Path, runs: int | None = None, quick: bool = False,
         paths += [plot_errors(truth, mc, out), plot_nees(truth, mc, out),
                   plot_nis(truth, mc, out)]
     report["settings"]["wall_s"] = time.perf_counter() - tic
-    paths.append(atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n"))
+    paths.append(atomic_write_text(out / "report.json",
+                                   json.dumps(with_version(report), indent=2) + "\n"))
     paths.append(atomic_write_text(out / "report.md", to_markdown(report)))
     return paths
+
+
+def index_headlines(folder: Path) -> list[str]:
+    """The report's lines in ``results/index.md``, from its report.json: runs and wall
+    time, and per mission the best and worst configuration's median final error (with the
+    best one's share of the distance and its NEES consistency)."""
+    data = load_json(folder / "report.json")
+    s, res = data["settings"], data["results"]
+    lines = [f"- {s['runs']} Monte Carlo runs per configuration, {len(res)} configurations, "
+             f"{format_duration(s['wall_s'])} on {s['processes']} processes."]
+    for mission in data["scenarios"]:
+        ranked = sorted((m[mission]["final_error_m_median"], label, m[mission])
+                        for label, m in res.items())
+        best, label, m = ranked[0]
+        share = m.get("final_error_pct_distance")
+        of = f" ({share:.2g} % of {m['distance_m']:.0f} m)" if share is not None else ""
+        lines.append(f"- {mission}: median final error {prose_number(best)} m{of} with "
+                     f"`{label}`, NEES in its 99 % band "
+                     f"{percent(m['nees_in_bounds_fraction'])} of the time; worst "
+                     f"{prose_number(ranked[-1][0])} m (`{ranked[-1][1]}`).")
+    return lines
+
+
+INDEX_SUMMARY = ReportSummary("ekf", index_headlines)
 
 
 # --------------------------------------------------------------------------- bench
@@ -872,5 +898,5 @@ def run_bench(runs: int, json_path: str | None = None) -> dict:
         print(f"  Monte Carlo, {name.replace('_', ' ')}: {r['runs_per_minute']:.1f} runs/min "
               f"({r['runs']} runs in {r['wall_s']:.1f} s)")
     if json_path:
-        atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
+        atomic_write_text(Path(json_path), json.dumps(with_version(report), indent=2) + "\n")
     return report

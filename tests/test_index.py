@@ -1,8 +1,12 @@
-"""results/index.md: sections, links and headline figures from a fake results folder."""
+"""results/index.md: sections, links and headline figures from a fake results folder, each
+study's figures from the summary it declares."""
 
 import json
 
-from wievle_ocp.index import write_index
+from wievle_ocp.studies.main_job import INDEX_SUMMARIES
+
+from wievle_ocp.index import ReportSummary, load_json, write_index
+from wievle_ocp.provenance import version_line
 
 
 def _put(path, content):
@@ -91,7 +95,7 @@ def _sections(text):
 
 def test_index_sections_links_and_headlines(tmp_path):
     _results(tmp_path)
-    path = write_index(tmp_path, wall_time_s=512.3)
+    path = write_index(tmp_path, INDEX_SUMMARIES, wall_time_s=512.3)
     assert path == tmp_path / "index.md"
     text = path.read_text()
     assert "Total wall time: 8m32s (512 s)." in text
@@ -135,7 +139,7 @@ def test_index_sections_links_and_headlines(tmp_path):
 
 def test_index_says_what_is_missing_or_malformed(tmp_path):
     _results(tmp_path)
-    sections = _sections(write_index(tmp_path).read_text())
+    sections = _sections(write_index(tmp_path, INDEX_SUMMARIES).read_text())
     broken = sections["control-physical: PID vs MPC (physical)"]
     assert len(broken) == 2
     assert broken[1].startswith("No headline figures: the files of `control-physical/` are "
@@ -149,9 +153,55 @@ def test_index_says_what_is_missing_or_malformed(tmp_path):
 
 def test_index_without_reports_or_wall_time(tmp_path):
     (tmp_path / "sim").mkdir()
-    text = write_index(tmp_path).read_text()
+    text = write_index(tmp_path, INDEX_SUMMARIES).read_text()
     assert "Total wall time" not in text
     assert _sections(text) == {"sim": ["No `sim/summary.md`.", "No `*/metrics.json` under it."]}
     (tmp_path / "sim").rmdir()
-    assert "No reports found." in write_index(tmp_path).read_text()
+    assert "No reports found." in write_index(tmp_path, INDEX_SUMMARIES).read_text()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["index.md"]    # no temporary left
+
+
+def test_each_study_describes_its_own_report(tmp_path):
+    """Summaries declared here, not in the index: their sections in the summaries' order
+    (variants included, a claimed folder listed even without its document), with the lines
+    their own functions read; the reports no summary claims after them."""
+    _put(tmp_path / "drift" / "report.md", "# Drift\n")
+    _put(tmp_path / "drift" / "report.json", {"version": {"wievle-ocp": "9"}, "rate": 0.25})
+    _put(tmp_path / "drift-physical" / "report.md", "# Drift (physical)\n")
+    _put(tmp_path / "drift-physical" / "report.json", {"rate": 0.5})
+    (tmp_path / "tank").mkdir()                                   # claimed, still empty
+    _put(tmp_path / "aaa" / "report.md", "# Unclaimed\n")
+    _put(tmp_path / "aaa" / "report.json", {"version": {"wievle-ocp": "9"}, "x": 1})
+
+    def drift(folder):
+        return [f"- rate {load_json(folder / 'report.json')['rate']}"]
+
+    def tank(folder):
+        return [f"- {len(list(folder.glob('*/log.csv')))} logs"]
+
+    summaries = (ReportSummary("tank", tank, document="log.md"),
+                 ReportSummary("drift", drift, variants=True))
+    sections = _sections(write_index(tmp_path, summaries).read_text())
+    assert sections == {
+        "tank": ["No `tank/log.md`.", "- 0 logs"],
+        "drift: Drift": ["[drift/report.md](drift/report.md)", "- rate 0.25"],
+        "drift-physical: Drift (physical)": ["[drift-physical/report.md](drift-physical/"
+                                             "report.md)", "- rate 0.5"],
+        "aaa: Unclaimed": ["[aaa/report.md](aaa/report.md)",
+                           "- report.json: 1 top-level entries (x)."]}   # version aside
+    assert list(sections) == ["tank", "drift: Drift", "drift-physical: Drift (physical)",
+                              "aaa: Unclaimed"]
+
+
+def test_without_summaries_the_index_knows_no_study(tmp_path):
+    """The harness alone: every report gets the generic line, the sim folder (no report.md,
+    no summary) is not a section; the index names the toolkit that wrote it."""
+    _results(tmp_path)
+    text = write_index(tmp_path).read_text()
+    sections = _sections(text)
+    assert "sim: Built-in scenarios" not in sections
+    assert sections["controllability: Controllability report"][1:] == [
+        "- report.json: 2 top-level entries (thesis, physical)."]
+    assert sections["ekf: EKF study"][1:] == [
+        "- report.json: 3 top-level entries (settings, scenarios, results)."]
+    assert f"when this index was written, by {version_line()}." in text

@@ -10,6 +10,7 @@ from wievle_ocp.studies import control, offnominal
 
 from wievle_ocp import scenario_draws
 from wievle_ocp.cli import main
+from wievle_ocp.provenance import version_info
 from wievle_ocp.scenario import scenario_from_dict
 
 
@@ -85,6 +86,8 @@ def test_a_case_that_raises_is_a_row_and_the_study_completes(tmp_path, monkeypat
     monkeypatch.setattr(offnominal, "QUICK_DURATION_S", 12.0)
     control.write_report(tmp_path / "s", quick=True, jobs=1, runs=1)
     data = json.loads((tmp_path / "s" / "report.json").read_text())
+    assert data["version"] == version_info()
+    assert json.loads((tmp_path / "s" / "timing.json").read_text())["version"] == version_info()
     assert "open-loop" in data["cases"]["pose-fig34/open-loop"]["error"]
     assert "error" not in data["cases"]["pose-fig34/pid"]
     bad = [r for r in data["runs"] if r["controller"] == "open-loop"]
