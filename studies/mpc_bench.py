@@ -30,6 +30,7 @@ from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
 from wievle_ocp.models.validation import InputError
 
 from wievle_ocp.atomic import atomic_write_text
+from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -206,5 +207,5 @@ def run(osqp_eps: float | None = None, cold: bool = True, json_path: str | None 
     print(f"  LQR's Python disturbance observer: median {r['median_us']:.1f} us, "
           f"p95 {r['p95_us']:.1f} us per step")
     if json_path:
-        atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
+        atomic_write_text(Path(json_path), json.dumps(with_version(report), indent=2) + "\n")
     return report

@@ -28,6 +28,7 @@ from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_referen
 from wievle_ocp.models.environment import Environment
 
 from wievle_ocp.atomic import atomic_write_text
+from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -137,5 +138,5 @@ def run(json_path: str | None = None) -> dict[str, object]:
           "cost (median); J - J*: the OCP's cost of nmpc's plan (states rolled out) above "
           "it; IPOPT warm it: median (p95)")
     if json_path:
-        atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
+        atomic_write_text(Path(json_path), json.dumps(with_version(report), indent=2) + "\n")
     return report

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from wievle_ocp.atomic import atomic_write_text
+from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -62,5 +63,5 @@ def run(runs: int, json_path: str | None = None) -> dict[str, Any]:
     print(f"closed loop: pid {report['rtf_pid']:.0f}x, nmpc-rt {report['rtf_nmpc_rt']:.0f}x "
           "real time (medians)")
     if json_path:
-        atomic_write_text(Path(json_path), json.dumps(report, indent=2) + "\n")
+        atomic_write_text(Path(json_path), json.dumps(with_version(report), indent=2) + "\n")
     return report
