@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from pymavlink import DFReader, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
+from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.vehicle_logs import read_log
 
 from wievle_ocp.cli import main
@@ -279,10 +280,12 @@ def test_autopilot_clock(tmp_path: Path) -> None:
     """SERVO_OUTPUT_RAW's uint32 time_usec across its 2^32 us wrap, and VFR_HUD (no
     autopilot time) placed through the arrival clock, both land on the boot clock. The
     ground station's clock here runs 1000 s off the autopilot's and drifts by 100 ppm
-    (20 ms over the 200 s), with 0-5 ms of link latency."""
+    (20 ms over the 200 s); the link's latency is 1 ms plus an exponential tail (mean
+    10 ms), as a serial or UDP link's is."""
     rng = np.random.default_rng(1)
     boot = 4200.0 + 0.1 * np.arange(2000)              # crosses 2^32 us = 4294.967 s
-    arrival = 1000.0 + boot * (1.0 + 1e-4) + rng.uniform(0.0, 0.005, size=boot.size)
+    latency = 0.001 + rng.exponential(0.01, size=boot.size)
+    arrival = 1000.0 + boot * (1.0 + 1e-4) + latency
     records = [(arrival[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
     for b, a in zip(boot, arrival, strict=True):
         records += [
@@ -296,6 +299,41 @@ def test_autopilot_clock(tmp_path: Path) -> None:
     assert np.max(np.abs(servo.t - boot)) < 1e-6
     hud = log.messages["VFR_HUD"]
     order = np.argsort(-hud["alt"])                    # alt = -boot: the instant written
-    # latency (5 ms) + the drift within one 10 s window of the mapping (1 ms)
-    assert np.max(np.abs(hud.t[order] - boot)) < 0.007
+    error = hud.t[order] - boot
+    # never placed before it was sampled (up to the drift within one 10 s window, 1 ms),
+    # and late by no more than its own latency
+    assert np.all(error > -0.001) and np.all(error < latency + 0.001)
     assert log.duration_s == pytest.approx(boot[-1] - boot[0], abs=0.01)
+
+
+def test_plot_writes_the_sim_columns(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                     ) -> None:
+    """``wievle log plot`` on the DataFlash log: the PNGs, and timeseries.csv with the
+    columns ``wievle sim`` writes for the same quantities (t_s, the 6-DOF state, pwm_k,
+    T_act_k) on the attitude grid; depth is the pressure's, yaw wrapped to (-pi, pi],
+    thrust zero at neutral and of the PWM's sign."""
+    path = _path(BIN)
+    code, _, err = _cli(capsys, "log", "plot", str(path), "--out", str(tmp_path))
+    assert code == 0, err
+    for name in ("depth", "attitude", "rates", "velocity", "pwm", "thrust"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 0
+    with open(tmp_path / "timeseries.csv") as f:
+        header = f.readline().strip().split(",")
+    assert header == ["t_s", *STATE_NAMES_6DOF, *(f"pwm_{k}" for k in range(1, 7)),
+                      *(f"T_act_{k}" for k in range(1, 7))]
+    data = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    cols = dict(zip(header, data.T, strict=True))
+    reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    att_yaw = []
+    while (msg := reader.recv_match(type="ATT")) is not None:
+        att_yaw.append(msg.Yaw)
+    assert len(data) == len(att_yaw)
+    assert np.allclose(np.exp(1j * cols["psi"]), np.exp(1j * np.radians(att_yaw)), atol=1e-6)
+    assert np.all(np.abs(cols["psi"]) <= np.pi)
+    z = _log(BIN).channels.depth["z"]
+    assert np.nanmax(np.abs(cols["z"])) <= np.max(np.abs(z)) + 1e-9
+    for k in range(1, 7):
+        pwm, thrust = cols[f"pwm_{k}"], cols[f"T_act_{k}"]
+        assert np.all(thrust[pwm == 1500] == 0.0)
+        assert not np.any(np.sign(thrust) * np.sign(pwm - 1500) < 0)
+        assert np.isnan(pwm).sum() <= 1     # held from the first RCOU on
