@@ -62,11 +62,6 @@ def body_disturbance(d_ned: np.ndarray, psi: float) -> np.ndarray:
     return np.array([x, y, d_ned[2], d_ned[3]])
 
 
-def cancelling_thrust(B4: np.ndarray, d_body: np.ndarray) -> np.ndarray:
-    """Thrust change [N] (4,) whose 4-DOF wrench cancels d: solves B4 dT = -d_body."""
-    return -np.linalg.solve(B4, d_body)
-
-
 class DisturbanceObserver:
     """Estimate of a constant NED force and yaw moment on the 4-DOF model.
 

@@ -10,7 +10,5 @@ NED position [m], velocity [m/s], tilt and heading [rad], accelerometer [m/s^2] 
 """
 
 N_ERROR = 17
-ERROR_STATE_NAMES = ("dpx", "dpy", "dpz", "dvx", "dvy", "dvz", "dthx", "dthy", "dthz",
-                     "dbax", "dbay", "dbaz", "dbgx", "dbgy", "dbgz", "dbd", "dbc")
 P_, V_, TH_, BA_, BG_ = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 BD_, BC_ = 15, 16

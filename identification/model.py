@@ -33,8 +33,6 @@ from wievle_ocp.models.validation import InputError
 
 STATE_NAMES = ("z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
                "T1", "T2", "T3", "T4")
-# Rows of the 6-DOF state x (wievle_ocp.models.dynamics.STATE_NAMES_6DOF) in STATE_NAMES[:10].
-IN_6DOF = (2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
 N_STATE = len(STATE_NAMES)
 
 # Numeric parameters that can be fitted and their physical range (low, high): in SI, or,

@@ -29,20 +29,30 @@ import argparse
 import json
 import math
 import re
+import tempfile
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
-from wievle_ocp.controllers import controller_names
+from wievle_ocp.controllers import HealthAware, TuningFiles, controller_names, make_controller
+from wievle_ocp.controllers.cascade import GAINS_DIR, check_gains_file
+from wievle_ocp.controllers.mpc_config import MPC_DIR, load_mpc_config
 from wievle_ocp.estimation.ekf import N_ERROR
 from wievle_ocp.estimation.navigation import run_navigation
 from wievle_ocp.estimation.sensor_faults import SensorFault
 from wievle_ocp.estimation.sensors import SUITES, SensorSpecs
 from wievle_ocp.models.params import PRESET_DIR, load_params
 from wievle_ocp.models.validation import InputError
+
+from wievle_ocp.atomic import atomic_write_text
+from wievle_ocp.estimator import thrust_rate
+from wievle_ocp.executor import CaseFailure, run_cases
+from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict
+from wievle_ocp.simulate import simulate
 
 POSE_ONLY = ("nmpc", "nmpc-rt", "nmpc-6dof", "nmpc-6dof-rt", "mpc-linear", "lqr")
 OUTLIER_RATE = 0.1
@@ -137,11 +147,6 @@ def thrust_violations(result: Any, raw: dict[str, Any], told_faults: bool) -> tu
 def run_random(raw: dict[str, Any], source: str) -> tuple[Any, bool]:
     """Simulate a random scenario; the result and whether its controller is told of
     known faults (``HealthAware``)."""
-    from wievle_ocp.controllers import HealthAware, TuningFiles, make_controller
-
-    from wievle_ocp.scenario import scenario_from_dict
-    from wievle_ocp.simulate import simulate
-
     sc = scenario_from_dict(raw, source=source)
     ctrl = make_controller(sc.controller, sc.vehicle_params(), sc.reference_kind,
                            1.0 / sc.controller_hz, sc.environment,
@@ -177,11 +182,6 @@ _SECTION = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.]+)\s*\]\]?")
 
 def shipped_files() -> list[tuple[str, Path]]:
     """(loader, path) of every shipped user-facing TOML."""
-    from wievle_ocp.controllers.cascade import GAINS_DIR
-    from wievle_ocp.controllers.mpc_config import MPC_DIR
-
-    from wievle_ocp.scenario import SCENARIO_DIR
-
     out = [("scenario", p) for p in sorted(SCENARIO_DIR.glob("*.toml"))]
     out += [("params", p) for p in sorted(PRESET_DIR.glob("*.toml"))]
     out += [("mpc", p) for p in sorted(MPC_DIR.glob("*.toml"))]
@@ -244,20 +244,12 @@ def names_field(message: str, field: str) -> bool:
 
 
 def _load(loader: str, path: Path) -> None:
-    from wievle_ocp.controllers.cascade import check_gains_file
-    from wievle_ocp.controllers.mpc_config import load_mpc_config
-
-    from wievle_ocp.scenario import load_scenario
-
     {"scenario": load_scenario, "params": load_params, "mpc": load_mpc_config,
      "gains": check_gains_file}[loader](path)
 
 
 def malformed_case(case: tuple[str, str, str, str, str]) -> dict[str, Any]:
     """Load one mutated file: rejected with one line naming the file and the field?"""
-    import tempfile
-    import warnings
-
     loader, name, text, field, what = case
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / name
@@ -298,11 +290,6 @@ def solver_case(case: tuple[int, str]) -> dict[str, Any]:
     Caught: the command of that call is finite, inside [T_REV, T_FWD] and the controller
     reports a fallback status.
     """
-    from wievle_ocp.controllers import make_controller
-
-    from wievle_ocp.scenario import scenario_from_dict
-    from wievle_ocp.simulate import simulate
-
     seed, name = case
     rng = np.random.default_rng(seed)
     raw = random_scenario(rng, name)
@@ -376,10 +363,6 @@ def surface_case(controller: str) -> dict[str, Any]:
     z = 0 for 20 s; RMS of |dT_cmd/dt| over the thrusters once settled (t >= 10 s), and the
     depth band it settled in. Holding 5 m in still water gives < 0.01 N/s with every
     controller (tests/test_failsafe.py)."""
-    from wievle_ocp.estimator import thrust_rate
-    from wievle_ocp.scenario import scenario_from_dict
-    from wievle_ocp.simulate import simulate
-
     raw = {"name": "surface", "preset": "physical", "duration": 20.0,
            "initial": {"pose": [0.0, 0.0, 1.0, 0.0]},
            "reference": {"kind": "pose", "value": [0.0, 0.0, 0.0, 0.0]}}
@@ -405,8 +388,6 @@ def campaign(runs: int, jobs: int | None = None, scheduler: str | None = None,
     mutated files (None: all), ``nees_runs`` and ``solver_runs`` runs; ``controllers``:
     those of the short runs (default every registered one); ``surface``: the controllers
     of the surface campaign."""
-    from wievle_ocp.executor import CaseFailure, run_cases
-
     names = list(controllers or controller_names())
     report: dict[str, Any] = {}
     tic = time.perf_counter()
@@ -503,7 +484,5 @@ def command(args: argparse.Namespace) -> int:
     print(f"bench reliability ({args.runs} short random scenarios):")
     print(summary(report))
     if args.json:
-        from wievle_ocp.atomic import atomic_write_text
-
         atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
     return 0

@@ -1,5 +1,6 @@
 """The ``wievle`` command line: exit codes, outputs and one-line error messages."""
 
+import importlib.metadata
 import json
 
 import pytest
@@ -19,6 +20,15 @@ pose = [0.0, 0.0, 1.0, 0.0]
 kind = "thrust"
 value = ["off", "off", "off", "off"]
 """
+
+
+def test_version_is_the_installed_distributions(capsys):
+    """`wievle --version` prints the version pip installed (the distribution's metadata),
+    exit 0."""
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out == f"wievle-ocp {importlib.metadata.version('wievle-ocp')}\n"
 
 
 def test_scenarios_lists_names(capsys):

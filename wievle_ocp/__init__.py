@@ -13,6 +13,7 @@ from wievle_ocp.scenario import Scenario, ScenarioError, load_scenario, scenario
 from wievle_ocp.simulate import SimulationError, simulate
 
 __all__ = [
+    "__version__",
     "Scenario",
     "ScenarioError",
     "SimResult",

@@ -34,9 +34,19 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from wievle_ocp import __version__
+from wievle_ocp.cache_command import add_parser as add_cache_parser
 from wievle_ocp.compute import as_table, compute_model
+from wievle_ocp.export import add_parser as add_export_parser
+from wievle_ocp.identification.command import add_parser as add_identify_parser
 from wievle_ocp.models.validation import InputError, did_you_mean
 from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
+from wievle_ocp.tuning.command import add_parser as add_tune_parser
+from wievle_ocp.vehicle_logs.command import add_parser as add_log_parser
+
+# The command functions import their study (and `wievle sim --tlog` its writer) when they
+# run, not here: the studies and pymavlink add ~0.1-0.2 s that `wievle --help`, `wievle
+# scenarios` and every other command would otherwise wait for.
 
 # Bad input: one line and exit status 2 (`wievle --debug` shows the traceback). Anything
 # else is an internal failure and keeps its traceback.
@@ -215,6 +225,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``wievle`` command."""
     parser = _Parser(prog="wievle", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"wievle-ocp {__version__}",
+                        help="print the installed version and exit")
     parser.add_argument("--debug", action="store_true", help="show the traceback of a bad "
                         "input error too")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -291,19 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: results/ekf or results/control)")
     p.set_defaults(func=_cmd_study)
 
-    from wievle_ocp.identification.command import add_parser as add_identify_parser
-
     add_identify_parser(sub)
-
-    from wievle_ocp.export import add_parser as add_export_parser
-
     add_export_parser(sub)
-    from wievle_ocp.tuning.command import add_parser as add_tune_parser
-
     add_tune_parser(sub)
-    from wievle_ocp.cache_command import add_parser as add_cache_parser
-
     add_cache_parser(sub)
+    add_log_parser(sub)
 
     p = sub.add_parser("all", help="run every study on its defaults (the main job)")
     p.add_argument("--out", default="results", help="output folder (default: results)")

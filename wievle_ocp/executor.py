@@ -182,6 +182,8 @@ def _pool_pass(fn: Callable[[Any], Any], cases: list[Any], queue: deque[int], jo
 def _run_dask(fn: Callable[[Any], Any], cases: list[Any], scheduler: str,
               finish: Callable[[int, Any], None]) -> None:
     """Submit every case to the Dask scheduler at ``scheduler``; finish them as they come."""
+    # deferred: dask is optional (the cluster extra) and takes ~1 s to import, which only a
+    # run on a cluster should pay
     try:
         from dask.distributed import Client, as_completed
     except ImportError as exc:

@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from wievle_ocp.estimation.sensors import AIDING_SENSORS
 from wievle_ocp.models.allocation import ConstrainedAllocator
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.thrusters import thruster_geometry
@@ -61,7 +62,6 @@ from wievle_ocp.models.validation import Fields, InputError
 from wievle_ocp.results import SimResult
 
 BEHAVIOURS = ("hold", "surface", "off")
-REASONS = ("divergence", "sensor_lost", "sigma_xy", "sigma_z")
 # Hold law: critically damped second order on depth and heading (zeta = 1). 0.5 rad/s puts
 # the time constant (2 s) well above the thrust lag and the 10 Hz MPC period, and asks
 # m_z omega^2 = 5 N per metre of depth error of the thesis vehicle (M_zz ~ 20 kg): a gentle
@@ -96,8 +96,6 @@ class FailsafeConfig:
     sensors: tuple[str, ...] = ("depth",)
 
     def __post_init__(self) -> None:
-        from wievle_ocp.estimation.sensors import AIDING_SENSORS
-
         check = Fields(error=FailsafeError)
         check.choice(self.behaviour, BEHAVIOURS, "behaviour")
         check.number(self.sigma_xy_m, "sigma_xy_m", positive=True, finite=False, unit="m")
@@ -169,7 +167,8 @@ class FailsafeEvent:
     t : float
         Time [s].
     reason : str
-        One of ``REASONS``, or "seabed" (the seabed guard capped the heave demand).
+        "divergence", "sensor_lost", "sigma_xy", "sigma_z", or "seabed" (the seabed
+        guard capped the heave demand).
     detail : str
         E.g. "3.002 m > 3 m" (sigma_xy), "compass" (divergence), "depth" (sensor_lost).
     action : str
