@@ -324,9 +324,16 @@ def test_plot_writes_the_sim_columns(tmp_path: Path, capsys: pytest.CaptureFixtu
     data = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
     cols = dict(zip(header, data.T, strict=True))
     reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
-    att_yaw = []
-    while (msg := reader.recv_match(type="ATT")) is not None:
-        att_yaw.append(msg.Yaw)
+    att_yaw, att_t, rcou = [], [], []
+    while (msg := reader.recv_match(type=["ATT", "RCOU"])) is not None:
+        if msg.get_type() == "ATT":
+            att_yaw.append(msg.Yaw)
+            att_t.append(msg.TimeUS)
+        else:
+            rcou.append((msg.TimeUS, msg.C1))
+    # motor 1's PWM held from each RCOU record to the next (channel 1 = motor 1)
+    latest = [max((r for r in rcou if r[0] <= t), default=(0, np.nan))[1] for t in att_t]
+    assert np.array_equal(cols["pwm_1"], np.array(latest, dtype=float), equal_nan=True)
     assert len(data) == len(att_yaw)
     assert np.allclose(np.exp(1j * cols["psi"]), np.exp(1j * np.radians(att_yaw)), atol=1e-6)
     assert np.all(np.abs(cols["psi"]) <= np.pi)
@@ -336,4 +343,3 @@ def test_plot_writes_the_sim_columns(tmp_path: Path, capsys: pytest.CaptureFixtu
         pwm, thrust = cols[f"pwm_{k}"], cols[f"T_act_{k}"]
         assert np.all(thrust[pwm == 1500] == 0.0)
         assert not np.any(np.sign(thrust) * np.sign(pwm - 1500) < 0)
-        assert np.isnan(pwm).sum() <= 1     # held from the first RCOU on
