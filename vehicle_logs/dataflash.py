@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
+import sys
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,27 @@ from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.raw import RawLog, numeric_series
 
 HEAD = bytes([0xA3, 0x95])  # DFReader_binary.HEAD1, HEAD2: every record starts with them
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence stdout and stderr, Python's and the C library's: DFReader and its C indexer
+    (``pymavlink.dfindexer``) print every byte they skip; the count is reported instead."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        with contextlib.redirect_stdout(io.StringIO()), \
+                contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
 
 
 def read_dataflash(path: Path) -> RawLog:
@@ -36,8 +60,7 @@ def read_dataflash(path: Path) -> RawLog:
     params: dict[str, float] = {}
     texts: list[str] = []
     used = 0
-    # DFReader prints what it skips to stdout/stderr; the counts are reported instead.
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+    with _quiet():
         try:
             reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
             while (msg := reader.recv_msg()) is not None:
@@ -56,7 +79,7 @@ def read_dataflash(path: Path) -> RawLog:
                 by_type[name].append([(f, getattr(msg, f)) for f in fields])
         # DFReader raises assorted exceptions (struct, index, recursion) on a corrupt file.
         except Exception as exc:  # noqa: BLE001
-            raise LogError(f"{path}: not a readable DataFlash log ({type(exc).__name__}: "
+            raise LogError(f"{path}: not a readable DataFlash log (pymavlink's DFReader: "
                            f"{exc})") from None
     if not by_type:
         raise LogError(f"{path}: not a DataFlash log (no timed message)")
