@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from wievle_ocp.studies import controllability
 
+import wievle_ocp
 from wievle_ocp import provenance
 
 REPO = Path(__file__).resolve().parents[1]
@@ -21,9 +22,10 @@ def _git(cwd, *args):
                           check=True).stdout.strip()
 
 
-def test_version_is_the_installed_distributions():
+def test_version_is_the_installed_distributions(monkeypatch):
     info = provenance.version_info()
     assert info["wievle-ocp"] == importlib.metadata.version("wievle-ocp")
+    assert wievle_ocp.__version__ == info["wievle-ocp"]
     checkout = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
                               capture_output=True, text=True, check=False)
     if shutil.which("git") and checkout.returncode == 0:
@@ -32,6 +34,8 @@ def test_version_is_the_installed_distributions():
         assert "commit" not in info
     assert provenance.with_version({"a": 1}) == {"version": info, "a": 1}
     assert list(provenance.with_version({"a": 1})) == ["version", "a"]
+    monkeypatch.setattr(provenance, "DISTRIBUTION", "wievle-ocp-never-installed")
+    assert provenance.installed_version() == "0+unknown"
 
 
 @needs_git
