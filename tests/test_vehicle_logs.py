@@ -23,6 +23,7 @@ from pymavlink import DFReader, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.vehicle_logs import read_log
+from wievle_ocp.vehicle_logs.segments import stretches
 
 from wievle_ocp.cli import main
 
@@ -343,3 +344,41 @@ def test_plot_writes_the_sim_columns(tmp_path: Path, capsys: pytest.CaptureFixtu
         pwm, thrust = cols[f"pwm_{k}"], cols[f"T_act_{k}"]
         assert np.all(thrust[pwm == 1500] == 0.0)
         assert not np.any(np.sign(thrust) * np.sign(pwm - 1500) < 0)
+
+
+@pytest.mark.parametrize("name", [TLOG_411, TLOG_2023, BIN])
+def test_real_logs_have_no_usable_stretch(name: str, json_dir: Path) -> None:
+    """None of the three vehicles dives (the README: depth at most 3.3 cm): info says so,
+    with the surface as the reason for nearly all of the log."""
+    info = _info(_path(name), json_dir)
+    assert info["segments"] == []
+    surface = sum(s["t1"] - s["t0"] for s in info["stretches"] if s["reason"] ==
+                  "at the surface")
+    assert surface > 0.95 * (info["stretches"][-1]["t1"] - info["stretches"][0]["t0"])
+
+
+def test_stretches_of_a_synthetic_dive(tmp_path: Path) -> None:
+    """30 s of a vehicle: at the surface for 10 s, then at 1 m with its thrusters at
+    neutral for 10 s, then thrusting: three stretches with their reasons, edges within one
+    sample interval of the depth and PWM streams (2 Hz)."""
+    params = {"BARO_PRIMARY": 1, "BARO2_GND_PRESS": 100000.0, "BARO_SPEC_GRAV": 1.0,
+              "SERVO1_FUNCTION": 33, "MOT_PWM_MIN": 1100, "MOT_PWM_MAX": 1900}
+    records = [(0.0, (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
+    records += [(0.0, (1, 1), mav.MAVLink_param_value_message(k.encode(), v, 9, 6, i))
+                for i, (k, v) in enumerate(params.items())]
+    for k in range(301):
+        t = 0.1 * k
+        records.append((t, (1, 1), mav.MAVLink_attitude_message(100 * k, 0, 0, 0, 0, 0, 0)))
+        if k % 5 == 0:
+            depth = 0.0 if t < 10.0 else 1.0
+            records.append((t, (1, 1), mav.MAVLink_scaled_pressure2_message(
+                100 * k, (100000.0 + 1000.0 * 9.80665 * depth) / 100.0, 0.0, 2000)))
+            records.append((t, (1, 1), mav.MAVLink_servo_output_raw_message(
+                100_000 * k, 0, 1500 if t < 20.0 else 1600, *([1500] * 15))))
+    log = read_log(_write_tlog(tmp_path / "dive.tlog", records))
+    assert not log.warnings
+    parts = stretches(log)
+    assert [p.reason for p in parts] == ["at the surface", "PWM at neutral", ""]
+    assert parts[0].t1 == pytest.approx(10.0, abs=0.5)
+    assert parts[1].t1 == pytest.approx(20.0, abs=0.5)
+    assert parts[2].t1 == pytest.approx(30.0, abs=1e-9)

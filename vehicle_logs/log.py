@@ -16,6 +16,7 @@ rates [rad/s]    ATTITUDE rollspeed, pitchspeed,         IMU[0] (or IMU) GyrX, G
 velocity [m/s]   LOCAL_POSITION_NED vx, vy, vz (NED)     XKF1[0] (or NKF1) VN, VE, VD
 pwm [us]         SERVO_OUTPUT_RAW servo{n}_raw of each   RCOU C{n} of each motor's channel
                  motor's channel n (``SERVOn_FUNCTION``)
+position [m]     LOCAL_POSITION_NED x, y                 XKF1[0] PN, PE
 ArduSub depth    LOCAL_POSITION_NED z, else -VFR_HUD     XKF1[0] PD
                  alt (the autopilot's own estimate)
 ===============  ======================================  ======================================
@@ -52,13 +53,15 @@ class Channels:
     """The channels derived from the messages (module docstring), None where the log lacks
     the message. Field names: depth ``z`` [m, down]; attitude ``roll``, ``pitch``, ``yaw``
     [rad]; rates ``p``, ``q``, ``r`` [rad/s]; velocity ``vn``, ``ve``, ``vd`` [m/s, NED];
-    pwm ``motor_1`` .. ``motor_n`` [us]; ardusub_depth ``z`` [m]."""
+    pwm ``motor_1`` .. ``motor_n`` [us]; position ``x``, ``y`` [m, north, east: the EKF's];
+    ardusub_depth ``z`` [m]."""
 
     depth: Series | None
     attitude: Series | None
     rates: Series | None
     velocity_ned: Series | None
     pwm: Series | None
+    position: Series | None
     ardusub_depth: Series | None
 
 
@@ -203,6 +206,7 @@ def _channels(raw: RawLog, params: LoggedParams) -> Channels:
         pwm = _derived(_pick(m, "SERVO_OUTPUT_RAW"),
                        {f"motor_{k}": (f"servo{ch}_raw", 1.0)
                         for k, ch in enumerate(params.motor_channels, 1)})
+        position = _derived(_pick(m, "LOCAL_POSITION_NED"), {"x": ("x", 1.0), "y": ("y", 1.0)})
         own = _derived(_pick(m, "LOCAL_POSITION_NED"), {"z": ("z", 1.0)}) or \
             _derived(_pick(m, "VFR_HUD"), {"z": ("alt", -1.0)})
     else:
@@ -219,9 +223,10 @@ def _channels(raw: RawLog, params: LoggedParams) -> Channels:
         velocity = _derived(ekf, {"vn": ("VN", 1.0), "ve": ("VE", 1.0), "vd": ("VD", 1.0)})
         pwm = _derived(_pick(m, "RCOU"), {f"motor_{k}": (f"C{ch}", 1.0)
                                           for k, ch in enumerate(params.motor_channels, 1)})
+        position = _derived(ekf, {"x": ("PN", 1.0), "y": ("PE", 1.0)})
         own = _derived(ekf, {"z": ("PD", 1.0)})
     depth = None if pressure is None else Series(pressure.t,
                                                  {"z": params.depth_m(pressure["p"])})
     if pwm is not None and not pwm.fields:
         pwm = None
-    return Channels(depth, attitude, rates, velocity, pwm, own)
+    return Channels(depth, attitude, rates, velocity, pwm, position, own)

@@ -1,13 +1,13 @@
 """``wievle log plot``: a log's channels on one time axis (PNGs) and as ``timeseries.csv``.
 
-The time axis is the attitude stream's instants (autopilot time, shifted to start at 0);
-every other channel is taken within its own sample interval and NaN beyond it
-(:meth:`~wievle_ocp.vehicle_logs.series.Series.at`), the PWM held as the ESC holds it.
+The time axis is the attitude stream's instants (autopilot time, shifted to start at 0),
+the channels on it as :func:`~wievle_ocp.vehicle_logs.samples.on_attitude_grid` puts them
+(within their own sample interval, NaN beyond; the PWM held as the ESC holds it).
 
 ``timeseries.csv`` has the columns ``wievle sim`` writes for the same quantities
 (``wievle_ocp.results.SimResult.columns``): ``t_s``, the 6-DOF state
-``x, y, z, phi, theta, psi, u, v, w, p, q, r`` (position from LOCAL_POSITION_NED or the
-EKF where logged, else NaN; ``z`` from the pressure), then ``pwm_k`` [us] and ``T_act_k``
+``x, y, z, phi, theta, psi, u, v, w, p, q, r`` (x, y the EKF's where logged, else NaN; ``z``
+from the pressure), then ``pwm_k`` [us] and ``T_act_k``
 [N] for each motor k. A log has no controller reference or command, so the ``ref_k`` and
 ``T_cmd_k`` columns of a simulated run are absent. ``T_act_k`` is the steady thrust the
 PWM stands for on the preset's thruster curve (the output layer,
@@ -23,44 +23,22 @@ from pathlib import Path
 import numpy as np
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.output_layer import ThrustCurve
-from wievle_ocp.models.rotations import body_to_ned
-from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.log import VehicleLog
+from wievle_ocp.vehicle_logs.samples import on_attitude_grid
 
 
 def columns(log: VehicleLog, curve: ThrustCurve) -> dict[str, np.ndarray]:
-    """The ``timeseries.csv`` columns of a log (module docstring), on the attitude grid.
-
-    Raises
-    ------
-    LogError
-        The log has no attitude stream (no time axis).
-    """
-    ch = log.channels
-    if ch.attitude is None or len(ch.attitude) < 2:
-        raise LogError(f"{log.path}: no attitude stream (ATTITUDE / ATT) to plot against")
-    grid = ch.attitude.t
-    n = len(grid)
-    nan = np.full(n, np.nan)
-    att = ch.attitude.at(grid)
-    rates = ch.rates.at(grid) if ch.rates is not None else np.full((n, 3), np.nan)
-    z = ch.depth.at(grid)[:, 0] if ch.depth is not None else nan
-    v_ned = ch.velocity_ned.at(grid) if ch.velocity_ned is not None else np.full((n, 3), np.nan)
-    nu = np.einsum("nji,nj->ni", body_to_ned(att[:, 0], att[:, 1], att[:, 2]), v_ned)
-    position = log.messages.get("LOCAL_POSITION_NED")
-    xy = position.at(grid)[:, [list(position.fields).index("x"),
-                               list(position.fields).index("y")]] \
-        if position is not None and len(position) > 1 else np.full((n, 2), np.nan)
-    state = np.column_stack([xy, z, att, nu, rates])
-    cols = {"t_s": grid - grid[0]}
-    cols.update({name: state[:, i] for i, name in enumerate(STATE_NAMES_6DOF)})
-    if ch.pwm is not None:
-        pwm = ch.pwm.at(grid, hold=True)
-        for k in range(pwm.shape[1]):
-            cols[f"pwm_{k + 1}"] = pwm[:, k]
-        thrust = np.where(np.isnan(pwm), np.nan, curve.thrust(np.nan_to_num(pwm)))
-        for k in range(pwm.shape[1]):
-            cols[f"T_act_{k + 1}"] = thrust[:, k]
+    """The ``timeseries.csv`` columns of a log (module docstring), on the attitude grid
+    (:func:`~wievle_ocp.vehicle_logs.samples.on_attitude_grid`, which raises
+    :class:`~wievle_ocp.vehicle_logs.errors.LogError` without one)."""
+    s = on_attitude_grid(log)
+    cols = {"t_s": s.t - s.t[0]}
+    cols.update({name: s.state[:, i] for i, name in enumerate(STATE_NAMES_6DOF)})
+    thrust = np.where(np.isnan(s.pwm), np.nan, curve.thrust(np.nan_to_num(s.pwm)))
+    for k in range(s.pwm.shape[1]):
+        cols[f"pwm_{k + 1}"] = s.pwm[:, k]
+    for k in range(s.pwm.shape[1]):
+        cols[f"T_act_{k + 1}"] = thrust[:, k]
     return cols
 
 

@@ -1,10 +1,9 @@
 """Which stretches of a log are usable for identification, and why the others are not.
 
-The grid is the attitude stream's own instants (the fastest of the channels an
-identification needs). At each instant the other channels are taken within their own
-sample interval (:func:`~wievle_ocp.vehicle_logs.series.sample_linear` for depth,
-:func:`~wievle_ocp.vehicle_logs.series.sample_hold` for the PWM, as the ESC holds it) and
-the instant is refused, first reason first, for:
+The grid is the attitude stream's own instants, the depth and PWM on it as
+:func:`~wievle_ocp.vehicle_logs.samples.on_attitude_grid` puts them (within their own
+sample interval, NaN beyond; the PWM held). Each instant is refused, first reason first,
+for:
 
 =====================  ====================================================================
 ``stream missing: X``  channel X (depth, pwm, attitude) has no sample within
@@ -24,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from wievle_ocp.vehicle_logs.log import VehicleLog
+from wievle_ocp.vehicle_logs.samples import on_attitude_grid
 
 # ASSUMED: 0.1 m is three times the depth's wander at rest in the ArduSub logs (3.3 cm);
 # a surfaced vehicle's sensor sits within it.
@@ -50,27 +50,22 @@ class Stretch:
 
 def stretches(log: VehicleLog) -> list[Stretch]:
     """The log cut into stretches, each usable or refused with its reason (module
-    docstring), covering [start_s, end_s]."""
+    docstring), on the attitude grid (the whole log is one stretch without one)."""
     ch = log.channels
     if ch.attitude is None or len(ch.attitude) < 2:
         return [Stretch(log.start_s, log.end_s, "stream missing: attitude")]
-    grid = ch.attitude.t
-    reason = np.full(len(grid), "", dtype=object)
-    checks = []
-    for name, series, hold in (("depth", ch.depth, False), ("pwm", ch.pwm, True)):
-        if series is None or len(series) < 2:
-            reason[:] = f"stream missing: {name}"
-            return _runs(grid, reason)
-        checks.append(series.at(grid, hold))
-    depth, pwm = checks[0][:, 0], checks[1]
-    neutral = log.params.pwm_neutral_us
+    s = on_attitude_grid(log)
+    depth, pwm = s.state[:, 2], s.pwm
+    reason = np.full(len(s.t), "", dtype=object)
+    if pwm.shape[1] == 0:
+        reason[:] = "stream missing: pwm"
     for bad, why in ((np.isnan(depth), "stream missing: depth"),
                      (np.isnan(pwm).any(axis=1), "stream missing: pwm"),
                      (depth < SURFACE_DEPTH_M, "at the surface"),
-                     ((np.abs(pwm - neutral) <= NEUTRAL_BAND_US).all(axis=1),
+                     ((np.abs(pwm - log.params.pwm_neutral_us) <= NEUTRAL_BAND_US).all(axis=1),
                       "PWM at neutral")):
         reason[(reason == "") & bad] = why
-    return _runs(grid, reason)
+    return _runs(s.t, reason)
 
 
 def _runs(grid: np.ndarray, reason: np.ndarray) -> list[Stretch]:
