@@ -40,10 +40,11 @@ from wievle_ocp.models.validation import InputError  # noqa: E402
 from wievle_ocp.studies import offnominal  # noqa: E402
 
 from wievle_ocp import scenario_draws  # noqa: E402
-from wievle_ocp.atomic import atomic_directory, atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
 from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
 from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
 from wievle_ocp.metrics import compute_metrics  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario import load_scenario  # noqa: E402
 from wievle_ocp.simulate import simulate  # noqa: E402
@@ -493,9 +494,7 @@ def _plot_corridor(rows: list[dict[str, Any]], out_dir: Path) -> Path:
     ax.grid(True)
     ax.legend(fontsize="small")
     path = out_dir / "corridor_paths.png"
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _plot_bars(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
@@ -516,9 +515,7 @@ def _plot_bars(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
     axes[0].legend(ncol=len(controllers), fontsize="small")
     axes[0].set_title("PID vs MPC (missing bar: never settled)")
     path = out_dir / "metrics.png"
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _plot_family(family: str, mc_rows: Sequence[dict[str, Any]],
@@ -558,9 +555,7 @@ def _plot_family(family: str, mc_rows: Sequence[dict[str, Any]],
     bottom.set_title("every run (green: success, red: failure)")
     fig.tight_layout()
     path = out_dir / f"mc_{family}.png"
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=100))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 # --------------------------------------------------------------------------- index

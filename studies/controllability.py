@@ -38,8 +38,9 @@ from wievle_ocp.models.linearise import (
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
 from wievle_ocp.models.trim import HOVER_DEPTH_M, trim  # noqa: E402
 
-from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.atomic import atomic_write_text  # noqa: E402
 from wievle_ocp.index import ReportSummary, load_json  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import VERSION_KEY, with_version  # noqa: E402
 
 K_M_SWEEP = np.linspace(0.0, 0.15, 16)
@@ -173,12 +174,6 @@ def to_json(analyses: dict[str, PresetAnalysis]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- figures
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
-    plt.close(fig)
-    return path
-
-
 def plot_poles(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
     """Pole map of the 6-DOF hover linearisation, controllable vs uncontrollable."""
     fig, axes = plt.subplots(1, len(analyses), figsize=(5 * len(analyses), 4.5), squeeze=False)
@@ -194,7 +189,7 @@ def plot_poles(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
         ax.set_xlabel("Re [1/s]")
         ax.set_ylabel("Im [rad/s]")
         ax.grid(True)
-    return _save(fig, out / "poles.png")
+    return save_figure(fig, out / "poles.png")
 
 
 def gramian_horizon_s(analyses: dict[str, PresetAnalysis]) -> float:
@@ -224,7 +219,7 @@ def plot_gramian(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
     ax.set_title(f"Controllability Gramian, T = {gramian_horizon_s(analyses):g} s")
     ax.grid(True, which="both")
     ax.legend()
-    return _save(fig, out / "gramian.png")
+    return save_figure(fig, out / "gramian.png")
 
 
 def plot_wrench_slices(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
@@ -244,7 +239,7 @@ def plot_wrench_slices(analyses: dict[str, PresetAnalysis], out: Path) -> Path:
     axes[0].set_title("extra wrench at hover (heave, yaw held)")
     axes[1].set_title("extra wrench at hover (sway, yaw held)")
     axes[0].legend()
-    return _save(fig, out / "wrench_slices.png")
+    return save_figure(fig, out / "wrench_slices.png")
 
 
 def plot_yaw_sweep(name: str, sweep: Any, out: Path) -> Path:
@@ -260,7 +255,7 @@ def plot_yaw_sweep(name: str, sweep: Any, out: Path) -> Path:
     ax.set_xlabel("nozzle cant [deg]")
     ax.set_ylabel("reaction torque coefficient k_m [m]")
     ax.set_title(f"{name}: yaw authority")
-    return _save(fig, out / f"yaw_sweep_{name}.png")
+    return save_figure(fig, out / f"yaw_sweep_{name}.png")
 
 
 # --------------------------------------------------------------------------- conclusions

@@ -69,8 +69,9 @@ from wievle_ocp.estimation.sensors import (  # noqa: E402
 )
 from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
 
-from wievle_ocp.atomic import atomic_write, atomic_write_text  # noqa: E402
+from wievle_ocp.atomic import atomic_write_text  # noqa: E402
 from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.progress import Progress, format_duration  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
@@ -356,12 +357,6 @@ def _finite(v: float) -> float | None:
 
 # --------------------------------------------------------------------------- figures
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=100))
-    plt.close(fig)
-    return path
-
-
 def _grid() -> tuple[plt.Figure, np.ndarray]:
     fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True, sharey=True)
     return fig, axes
@@ -400,7 +395,7 @@ def plot_errors(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) 
     fig.suptitle(f"{truth.name}: horizontal error (dotted: GPS lost, red: 10 m), "
                  f"{len(res)} runs")
     fig.tight_layout()
-    return _save(fig, out / f"error_{truth.name}.png")
+    return save_figure(fig, out / f"error_{truth.name}.png", dpi=100)
 
 
 def plot_nees(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) -> Path:
@@ -422,7 +417,7 @@ def plot_nees(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) ->
     fig.suptitle(f"{truth.name}: NEES averaged over {len(res)} runs, "
                  f"{100 * NEES_BAND_PROBABILITY:g} % band dashed")
     fig.tight_layout()
-    return _save(fig, out / f"nees_{truth.name}.png")
+    return save_figure(fig, out / f"nees_{truth.name}.png", dpi=100)
 
 
 def plot_nis(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) -> Path:
@@ -459,7 +454,7 @@ def plot_nis(truth: Truth, mc: dict[tuple[str, int], list[dict]], out: Path) -> 
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{truth.name}: NIS per sensor (all measurements, accepted or not)")
     fig.tight_layout()
-    return _save(fig, out / f"nis_{truth.name}.png")
+    return save_figure(fig, out / f"nis_{truth.name}.png", dpi=100)
 
 
 # --------------------------------------------------------------------------- report

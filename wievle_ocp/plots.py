@@ -1,4 +1,5 @@
-"""PNG figures of a run: position, velocity, attitude, thrust against its limits."""
+"""PNG figures: a run's (position, velocity, attitude, thrust against its limits), and
+:func:`save_figure`, how every figure of the toolkit is written (atomically, then closed)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ from wievle_ocp.atomic import atomic_write  # noqa: E402
 from wievle_ocp.results import SimResult  # noqa: E402
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+def save_figure(fig: plt.Figure, path: Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as a PNG at ``dpi`` to ``path`` (atomically), close it, return ``path``."""
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi))
     plt.close(fig)
     return path
 
@@ -37,7 +39,7 @@ def plot_result(result: SimResult, out_dir: Path) -> list[Path]:
     axes[0].legend(loc="best")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "position.png"))
+    paths.append(save_figure(fig, out_dir / "position.png"))
 
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
     for j, (ax, col, label) in enumerate(zip(axes, (6, 7, 8, 11),
@@ -51,7 +53,7 @@ def plot_result(result: SimResult, out_dir: Path) -> list[Path]:
     axes[0].legend(loc="best")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "velocity.png"))
+    paths.append(save_figure(fig, out_dir / "velocity.png"))
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for i, (ax, label) in enumerate(zip(axes, ("roll", "pitch", "yaw"), strict=True)):
@@ -62,7 +64,7 @@ def plot_result(result: SimResult, out_dir: Path) -> list[Path]:
         ax.grid(True)
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "attitude.png"))
+    paths.append(save_figure(fig, out_dir / "attitude.png"))
 
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
     for i, ax in enumerate(axes):
@@ -75,5 +77,5 @@ def plot_result(result: SimResult, out_dir: Path) -> list[Path]:
     axes[0].legend(loc="best", fontsize="small")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
-    paths.append(_save(fig, out_dir / "thrust.png"))
+    paths.append(save_figure(fig, out_dir / "thrust.png"))
     return paths
