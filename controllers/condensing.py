@@ -17,7 +17,7 @@ w = [U, S],
 plus a constant; a soft row ``G p_k + s >= g`` on the position p_k of x_k becomes
 ``G Gamma^p_k U + s >= g - G (Phi^p_k e_0 + Psi^p_k d)``. It is the same QP as the sparse
 one, solved exactly: the constant parts (H, the maps of e_0 and d into f and into the
-positions) are computed here once, the C step (``wievle_ctrl.c``) evaluates the rest each
+positions) are computed here once, the C step (``wv_daqp.c``) evaluates the rest each
 step and solves it with DAQP (:file:`controllers/native/daqp/README.md`), a dense
 dual active-set solver warm-started with the previous step's working set.
 """

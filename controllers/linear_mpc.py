@@ -11,7 +11,7 @@ Diehl 2017, ch. 8.8) in the stacked variables z = [x_1..x_N, u_0..u_{N-1}, s_1..
 
 :class:`StageQP` holds its sparsity pattern and constant data. The nonlinear MPCs' step
 fills in the values and solves it with OSQP in C (:mod:`wievle_ocp.controllers.native`,
-``wievle_ctrl.c``), passing OSQP only vectors, plus the values of P and A when they change
+``wv_osqp.c``), passing OSQP only vectors, plus the values of P and A when they change
 (their sparsity is fixed, so the KKT pattern is too).
 
 ``mpc-linear`` predicts with the zero-order-hold discretisation of the 4-DOF hover
@@ -309,8 +309,8 @@ class StageQP:
 #: warm-started QP of pose-fig35 needs a few, a cold one tens: docs/mpc.md).
 DAQP_ITER_LIMIT = 1000
 
-#: How far inside the allowed depths a target outside them is placed [m] (wievle_ctrl.c:
-#: the vehicle then rests off the soft limit instead of on its kink).
+#: How far inside the allowed depths a target outside them is placed [m] (wievle_ctrl.c,
+#: govern: the vehicle then rests off the soft limit instead of on its kink).
 REF_DEPTH_MARGIN_M = 0.05
 
 
@@ -372,7 +372,7 @@ class LinearMPC(HorizonController):
     with e_{k+1} = A e_k + B u_k + E d_hat and u_ref = T_ref - T_hover, the thrust that cancels
     the disturbance estimate (:mod:`wievle_ocp.controllers.disturbance`; zero with the observer
     off).
-    The step runs in C (``wievle_ctrl.c``, the linear branch of ``solve``).
+    The step runs in C (``wievle_ctrl.c``, with the QP of ``wv_daqp.c``).
 
     Parameters
     ----------

@@ -1,37 +1,77 @@
 """The MPC step as C code: generate it, compile it once (cached on disk) and call it.
 
-Every MPC of :mod:`wievle_ocp.controllers.linear_mpc` and :mod:`wievle_ocp.controllers.nmpc` runs
-its whole step
-(disturbance observer, reference governor, constraints, QP, fallback chain, thrust bounds
-with health) in one C function, ``wievle_ctrl_step`` of ``controllers/native/wievle_ctrl.c``.
-A controller describes its problem as a :class:`NativeProblem` (sizes, weights, the QP's
-constant data, the CasADi Functions of its prediction); :func:`source_files` turns that into
-C sources:
+Every MPC of :mod:`wievle_ocp.controllers.linear_mpc` and :mod:`wievle_ocp.controllers.nmpc`
+runs its whole step (disturbance observer, reference governor, constraints, QP, fallback
+chain, thrust bounds with health) in one C function, ``wievle_ctrl_step``. A controller
+describes its problem as a :class:`NativeProblem` (sizes, weights, the QP's constant data,
+the CasADi Functions of its prediction); :func:`source_files` turns that into C sources:
 
+- the step, hand-written, shared by every controller (``controllers/native``):
+  ``wievle_ctrl.h`` (the API), ``wievle_ctrl.c`` (the API, observer, reference governor,
+  fallback chain and thrust bounds: what every MPC shares), ``wv_step.h`` (the workspace
+  and the interface of the QP solver's part) and one solver's part: ``wv_osqp.c`` (the
+  nonlinear MPCs' SQP on the sparse QP) with ``wv_stages.c`` / ``wv_stages.h`` (the
+  shooting map's stages and their threads), or ``wv_daqp.c`` (the linear MPC's condensed
+  QP);
 - ``wv_data.h`` / ``wv_data.c``: the problem's constants;
 - ``wv_model.c`` / ``wv_model.h``: the CasADi Functions (``casadi.CodeGenerator``);
 - the QP solver: ``osqp/`` for the nonlinear MPCs' sparse QP, OSQP's own embedded code
   generation (mode 2: vectors and matrix values are updated in place, the sparsity is
   fixed), set up on the problem's initial data; ``daqp/`` for the linear MPC's condensed
-  QP, the dense active-set solver DAQP (vendored C, ``controllers/native/daqp``);
-- ``wievle_ctrl.c`` / ``wievle_ctrl.h``: the step, hand-written, shared by every controller.
+  QP, the dense active-set solver DAQP (vendored C, ``controllers/native/daqp``).
+
+All of a controller's state is in the workspace ``wievle_ctrl_new`` allocates: no static
+variable of the step outlives a call (the one exception, the process's fork count of the
+stage threads, is a fact of the process: ``wv_stages.c``). OSQP's code generation writes
+its solver's memory as static definitions; :func:`instance_workspace` turns them, by a
+mechanical transform of the generated text, into a struct type and a function that
+allocates one instance and fills it with the generated values (pointers into the
+workspace rebased into the instance; the constant tables stay ``static const``). This was
+chosen over a deep copy of the static workspace at run time: the copy would need to know
+OSQP's private struct layout to re-point every pointer, whereas the transform reads only
+the generated initialisers, keeps OSQP's numerics bit-identical (the same values, the
+same code) and leaves no static solver memory to copy from; an unexpected form (another
+OSQP version) is an error at generation, not a wrong pointer at run time. So two
+controllers, of one problem or of two, share nothing but read-only data, and the Python
+controllers of one problem share one load of the library.
+
+Every compile has :data:`WARNINGS` (``-Wall -Wextra -Werror=implicit-function-declaration``,
+the export's Makefile and CMake file too), and what the compiler prints is passed to
+:func:`warnings.warn` (:class:`CompilerWarning`), once per compiled file. The step's own
+files compile without a warning (also with ``-std=c99 -pedantic -Werror``). The vendored
+and generated sources keep their own warnings, switched off for those files only, so that
+a new one is seen (GCC 12):
+
+- OSQP 1.1.3's embedded sources (:data:`OSQP_QUIET`): ``-Wunused-parameter`` (error.c:
+  the message helpers without printing), ``-Wunused-function`` (csc_utils.c, kkt.c:
+  helpers of the non-embedded build), ``-Wempty-body`` (error.c), ``-Wparentheses``
+  (auxil.c: ``&&`` within ``||``), ``-Wmissing-field-initializers`` (the generated
+  workspace: OSQPCscMatrix ``owned``, qdldl_solver ``adj``);
+- CasADi's generated ``wv_model.c`` (:data:`MODEL_QUIET`): ``-Wunused-parameter`` (the
+  ``iw``, ``w`` and ``mem`` arguments of every function);
+- DAQP: none.
+
+The public names are written under the prefix ``wievle`` (:data:`DEFAULT_PREFIX`); an
+export chooses another (:func:`with_prefix`: ``nmpc_rt_ctrl_new``, ``NMPC_RT_CTRL_SOLVED``)
+and localises every other symbol at link time (:mod:`wievle_ocp.export`).
 
 The Python controllers call the compiled library through :class:`NativeStep` (ctypes), and
-``wievle export`` (:mod:`controllers.export`) writes the same sources with a Makefile and
-an example program: the vehicle runs the computation the simulations ran.
+``wievle export`` (:mod:`wievle_ocp.export`) writes the same sources with a Makefile, a
+CMakeLists.txt and an example program: the vehicle runs the computation the simulations
+ran. A build with :data:`TEST_HOOKS` adds the step's test hooks (tests only).
 
-The library is cached in :func:`wievle_ocp.models.codegen.cache_dir` under a hash of everything that
-goes into it (the sources other than OSQP's, the OSQP problem data and settings, the CasADi
-and OSQP versions, the compiler and its flags), so only the first construction on a
-machine pays the OSQP code generation and the compile.
+The library is cached in :func:`wievle_ocp.models.codegen.cache_dir` under a hash of
+everything that goes into it (the sources other than OSQP's, the OSQP problem data and
+settings, the CasADi and OSQP versions, the compiler and its flags), so only the first
+construction on a machine pays the OSQP code generation and the compile.
 """
 
 from __future__ import annotations
 
-import _ctypes
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -51,7 +91,7 @@ from wievle_ocp.models.codegen import cache_dir
 from wievle_ocp.models.compile_cache import mark_used
 
 #: -O3 for the step and OSQP: its QPs took 0.211-0.223 ms in nmpc-rt against 0.231-0.243 at
-#: -O2 (`wievle bench mpc --runs 3`, alternating, session 8), with bit-identical thrusts on
+#: -O2 (`wievle bench mpc --runs 3`, alternating), with bit-identical thrusts on
 #: every built-in MPC scenario (-std=c99 keeps GCC from contracting into FMAs, and nothing
 #: reassociates without -ffast-math). The CasADi maps at -O1
 # (:data:`wievle_ocp.models.codegen.CFLAGS`):
@@ -69,7 +109,15 @@ OSQP_QUIET = ("-Wno-unused-parameter", "-Wno-unused-function", "-Wno-empty-body"
               "-Wno-parentheses", "-Wno-missing-field-initializers")
 MODEL_QUIET = ("-Wno-unused-parameter",)
 OSQP_PREFIX = "wv_"
-GLUE_FILES = ("wievle_ctrl.c", "wievle_ctrl.h")
+#: The step's own files (``controllers/native``): the common part, and each QP solver's.
+STEP_COMMON = ("wievle_ctrl.c", "wievle_ctrl.h", "wv_step.h")
+STEP_OSQP = ("wv_osqp.c", "wv_stages.c", "wv_stages.h")
+STEP_DAQP = ("wv_daqp.c",)
+#: The prefix of the public names (``wievle_ctrl_new``, ``WIEVLE_CTRL_SOLVED``, ...) as
+#: written in ``controllers/native``: the toolkit's own builds keep it, an export replaces
+#: it (:func:`with_prefix`).
+DEFAULT_PREFIX = "wievle"
+_C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 #: Statuses of ``enum wievle_ctrl_status`` (wievle_ctrl.h), by value.
 STATUS_NAMES = ("ok", "rt", "maxiter", "fallback-shifted", "fallback-hover",
@@ -176,7 +224,8 @@ class NativeProblem:
     model: ModelCode
     qp: OSQPProblem | None
     description: str = ""
-    _sources: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
+    _sources: dict[str, dict[str, str]] = field(default_factory=dict, compare=False,
+                                                 repr=False)
 
 
 Data = tuple[dict[str, int | float], dict[str, tuple[str, np.ndarray]]]
@@ -247,9 +296,31 @@ def _model_files(problem: NativeProblem) -> dict[str, str]:
     return files
 
 
-def _glue_files() -> dict[str, str]:
+def check_prefix(prefix: str) -> str:
+    """``prefix`` if it is a C identifier (the start of the step's public names)."""
+    if not _C_IDENTIFIER.fullmatch(prefix):
+        raise ValueError(f"prefix {prefix!r} is not a C identifier (letters, digits, _; "
+                         "not starting with a digit)")
+    return prefix
+
+
+def with_prefix(text: str, prefix: str) -> str:
+    """The step's text with its public names under ``prefix``: ``wievle_ctrl...`` becomes
+    ``<prefix>_ctrl...`` and ``WIEVLE_...`` ``<PREFIX>_...`` (the header's guard too)."""
+    text = re.sub(r"\b" + DEFAULT_PREFIX + "_ctrl", prefix + "_ctrl", text)
+    return re.sub(r"\b" + DEFAULT_PREFIX.upper() + "_", prefix.upper() + "_", text)
+
+
+def step_file_name(name: str, prefix: str) -> str:
+    """The name of a file of ``controllers/native`` in a build with ``prefix``."""
+    return with_prefix(name, prefix)
+
+
+def _glue_files(osqp_step: bool, prefix: str) -> dict[str, str]:
     folder = resources.files("wievle_ocp.controllers") / "native"
-    return {name: (folder / name).read_text() for name in GLUE_FILES}
+    names = STEP_COMMON + (STEP_OSQP if osqp_step else STEP_DAQP)
+    return {step_file_name(name, prefix): with_prefix((folder / name).read_text(), prefix)
+            for name in names}
 
 
 @lru_cache(maxsize=1)
@@ -264,12 +335,13 @@ def daqp_files() -> dict[str, str]:
     return files
 
 
-def source_files(problem: NativeProblem) -> dict[str, str]:
-    """The controller's own C sources (all but OSQP's), by file name; built once."""
-    if not problem._sources:
-        problem._sources.update({**_glue_files(), **_data_files(problem),
-                                 **_model_files(problem)})
-    return problem._sources
+def source_files(problem: NativeProblem, prefix: str = DEFAULT_PREFIX) -> dict[str, str]:
+    """The controller's own C sources (all but its QP solver's), by file name, with the
+    public names under ``prefix``; built once."""
+    if prefix not in problem._sources:
+        problem._sources[prefix] = {**_glue_files(problem.qp is not None, check_prefix(prefix)),
+                                    **_data_files(problem), **_model_files(problem)}
+    return problem._sources[prefix]
 
 
 def write_osqp(problem: NativeProblem, folder: Path) -> None:
@@ -280,6 +352,74 @@ def write_osqp(problem: NativeProblem, folder: Path) -> None:
     solver.codegen(str(folder), parameters="matrices", prefix=OSQP_PREFIX, force_rewrite=True)
     for extra in ("emosqp.c", "setup.py", "bindings.cpp", "CMakeLists.txt", "Makefile"):
         (folder / extra).unlink(missing_ok=True)   # the Python-extension build and demo
+    workspace = folder / f"{OSQP_PREFIX}workspace.c"
+    source, header = instance_workspace(workspace.read_text())
+    workspace.write_text(source)
+    workspace.with_suffix(".h").write_text(header)
+
+
+_DEFINITION = re.compile(r"^(?P<type>\w+)\s+(?P<name>\w+)(?:\[(?P<size>\d+)\])?\s*"
+                         r"(?:=\s*\{(?P<init>.*?)\n\})?;", re.S | re.M)
+
+
+def instance_workspace(text: str) -> tuple[str, str]:
+    """OSQP's generated workspace as a memory per controller: (source, header).
+
+    OSQP's code generation writes the solver's memory as static definitions (plain C
+    initialisers: arrays of numbers, structs of numbers and of pointers into the
+    workspace). Each becomes a member of one struct, ``wv_osqp_memory``, which
+    ``wv_osqp_new`` allocates and fills with the generated values: arrays from ``static
+    const`` tables of them, structs as compound literals whose pointers into the workspace
+    are rebased into the instance. The values, and so OSQP's numerics, are the generated
+    ones; what differs is where they live. Raises ValueError on text of another form
+    (another OSQP version).
+    """
+    head, marker, body = text.partition("/* Define the settings structure */")
+    definitions = list(_DEFINITION.finditer(body))
+    leftover = re.sub(r"/\*.*?\*/", "", _DEFINITION.sub("", body), flags=re.S).strip()
+    names = {d["name"] for d in definitions}
+    if not marker or leftover or not all(n.startswith(OSQP_PREFIX) for n in names):
+        raise ValueError("OSQP's generated workspace has an unexpected form "
+                         f"(osqp {osqp.__version__}): {leftover[:80]!r}")
+    member = {n: n[len(OSQP_PREFIX):] for n in names}
+    inside = re.compile(r"\b(" + "|".join(sorted(names, key=len, reverse=True)) + r")\b")
+    fields, tables, init = [], [], []
+    for d in definitions:
+        ctype, name, size, values = d["type"], d["name"], d["size"], d["init"]
+        fields.append(f"  {ctype} {member[name]}{f'[{size}]' if size else ''};")
+        if values is None:
+            continue            # zero (calloc), as a static definition without initialiser
+        if size and inside.search(values):
+            raise ValueError(f"OSQP's generated workspace: array {name} points into it")
+        if size:
+            tables.append(f"static const {ctype} {name}_init[{size}] = {{{values}\n}};")
+            init.append(f"  memcpy(m->{member[name]}, {name}_init, sizeof m->{member[name]});")
+        else:
+            rebased = inside.sub(lambda k: "m->" + member[k[1]], values)
+            init.append(f"  m->{member[name]} = ({ctype}){{{rebased}\n  }};")
+    includes = [line for line in head.splitlines() if line.startswith("#include")]
+    p = OSQP_PREFIX
+    source = "\n".join([
+        f"/* OSQP's generated workspace (osqp {osqp.__version__} code generation) as memory",
+        " * per controller; made from OSQP's file by controllers/native.py"
+        " (instance_workspace). */",
+        "#include <stdlib.h>", "#include <string.h>", "", *includes,
+        f'#include "{p}workspace.h"', "", f"struct {p}osqp_memory {{", *fields, "};", "",
+        *tables, "", f"{p}osqp_memory *{p}osqp_new(void) {{",
+        f"  {p}osqp_memory *m = ({p}osqp_memory *)calloc(1, sizeof *m);",
+        "  if (m == NULL) return NULL;", *init, "  return m;", "}", "",
+        f"OSQPSolver *{p}osqp_solver({p}osqp_memory *m) {{ return &m->solver; }}", "",
+        f"void {p}osqp_free({p}osqp_memory *m) {{ free(m); }}", ""])
+    guard = f"{p.upper()}WORKSPACE_H"
+    header = "\n".join([
+        "/* OSQP's memory for one controller (its generated workspace as an instance). */",
+        f"#ifndef {guard}", f"#define {guard}", "", '#include "osqp_api_types.h"', "",
+        f"typedef struct {p}osqp_memory {p}osqp_memory;", "",
+        "/* A new memory holding OSQP's set-up problem; NULL when out of memory. */",
+        f"{p}osqp_memory *{p}osqp_new(void);",
+        f"OSQPSolver *{p}osqp_solver({p}osqp_memory *m);",
+        f"void {p}osqp_free({p}osqp_memory *m);", "", f"#endif /* {guard} */", ""])
+    return source, header
 
 
 def osqp_sources(osqp_dir: Path) -> list[Path]:
@@ -308,10 +448,11 @@ def _compiler_id(cc: str) -> str:
     return cc + "\0" + done.stdout
 
 
-def write_sources(problem: NativeProblem, folder: Path) -> None:
-    """Every source of the controller (its own and its QP solver's) into ``folder``."""
+def write_sources(problem: NativeProblem, folder: Path, prefix: str = DEFAULT_PREFIX) -> None:
+    """Every source of the controller (its own, public names under ``prefix``, and its QP
+    solver's) into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
-    for name, text in source_files(problem).items():
+    for name, text in source_files(problem, prefix).items():
         (folder / name).write_text(text)
     if problem.qp is not None:
         write_osqp(problem, folder / "osqp")
@@ -382,31 +523,39 @@ def build_library(problem: NativeProblem, test_hooks: bool = False) -> Path:
             else:
                 obj.parent.mkdir(parents=True, exist_ok=True)
                 partial = folder / obj.name
-                _run([cc, *flags, *includes, "-c", str(source), "-o", str(partial)],
-                     source.relative_to(folder))
+                run_compiler([cc, *flags, *includes, "-c", str(source), "-o", str(partial)],
+                             source.relative_to(folder), folder)
                 os.replace(partial, obj)
             return obj
 
         with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
             objects = list(pool.map(compile_one, jobs))
         target = folder / library.name
-        _run([cc, "-shared", "-pthread", *map(str, objects), "-o", str(target), "-lm"],
-             Path(library.name))
+        run_compiler([cc, "-shared", "-pthread", *map(str, objects), "-o", str(target), "-lm"],
+                     Path(library.name), folder)
         os.replace(target, library)
     return library
 
 
-def compile_jobs(folder: Path, step_flags: tuple[str, ...] = ()
+def step_sources(folder: Path, prefix: str = DEFAULT_PREFIX) -> list[Path]:
+    """The step's own C files (hand-written and the constants) in a folder written by
+    :func:`write_sources` with ``prefix``."""
+    names = [step_file_name(name, prefix) for name in STEP_COMMON + STEP_OSQP + STEP_DAQP]
+    return [folder / name for name in [*names, "wv_data.c"]
+            if name.endswith(".c") and (folder / name).is_file()]
+
+
+def compile_jobs(folder: Path, step_flags: tuple[str, ...] = (), prefix: str = DEFAULT_PREFIX
                  ) -> list[tuple[Path, list[Path], tuple[str, ...]]]:
     """(source, headers it includes, flags) of every C file of a folder written by
-    :func:`write_sources` (the Makefile of ``wievle export`` compiles the same);
-    ``step_flags`` are added to the step's own files."""
-    own_headers = sorted(folder.glob("wv*.h")) + [folder / "wievle_ctrl.h"]
+    :func:`write_sources` with ``prefix`` (the Makefile of ``wievle export`` compiles the
+    same); ``step_flags`` are added to the step's own files."""
+    own_headers = sorted(folder.glob("wv*.h")) + [folder / step_file_name("wievle_ctrl.h",
+                                                                           prefix)]
     osqp_dir, daqp_dir = folder / "osqp", folder / "daqp"
     if osqp_dir.is_dir():
         solver_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [
-            osqp_dir / "osqp_configure.h"]
-        own_headers += sorted(osqp_dir.glob("*workspace.h"))
+            osqp_dir / "osqp_configure.h", *sorted(osqp_dir.glob("*workspace.h"))]
         solver_sources = osqp_sources(osqp_dir)
     else:
         solver_headers = sorted((daqp_dir / "include").glob("*.h"))
@@ -415,8 +564,8 @@ def compile_jobs(folder: Path, step_flags: tuple[str, ...] = ()
     jobs = [(folder / "wv_model.c", [], (*MODEL_CFLAGS, *WARNINGS, *MODEL_QUIET))]
     jobs += [(source, solver_headers, (*CFLAGS, *WARNINGS, *solver_quiet))
              for source in solver_sources]
-    jobs += [(folder / name, own_headers + solver_headers, (*CFLAGS, *WARNINGS, *step_flags))
-             for name in ("wievle_ctrl.c", "wv_data.c")]
+    jobs += [(source, own_headers + solver_headers, (*CFLAGS, *WARNINGS, *step_flags))
+             for source in step_sources(folder, prefix)]
     return jobs
 
 
@@ -434,9 +583,13 @@ def _text(path: Path) -> str:
                      if "autogenerated by OSQP on" not in line)
 
 
-def _run(command: list[str], what: Path) -> None:
-    """Run a compile or link of ``what``: its errors raise, its warnings are warned."""
+def run_compiler(command: list[str], what: Path, folder: Path | None = None) -> None:
+    """Run a compile or link of ``what``: its errors raise :class:`NativeBuildError`, what
+    it prints on success goes to :func:`warnings.warn` as a :class:`CompilerWarning`
+    (paths in ``folder``, the build's temporary one, relative to it)."""
     done = subprocess.run(command, capture_output=True, text=True)
+    if folder is not None:
+        done.stderr = done.stderr.replace(f"{folder}{os.sep}", "")
     if done.returncode != 0:
         raise NativeBuildError(f"{' '.join(command[:2])} ... {what} failed:\n"
                                f"{done.stderr[-2000:]}")
@@ -451,8 +604,8 @@ _I = ctypes.POINTER(ctypes.c_int)
 class NativeStep:
     """One instance of the compiled controller (``wievle_ctrl_*``), called through ctypes.
 
-    The OSQP workspace of the library is static, so each instance loads its own copy of the
-    library file (a unique name, unlinked once loaded).
+    Every instance's state is in its own workspace (``wievle_ctrl_new``), so the instances
+    of one problem share one load of the library.
 
     Parameters
     ----------
@@ -463,13 +616,7 @@ class NativeStep:
 
     def __init__(self, problem: NativeProblem, test_hooks: bool = False) -> None:
         library = build_library(problem, test_hooks)
-        fd, private = tempfile.mkstemp(suffix=".so", dir=library.parent)
-        os.close(fd)
-        try:
-            shutil.copyfile(library, private)
-            self._lib = ctypes.CDLL(private)
-        finally:
-            os.unlink(private)
+        self._lib = ctypes.CDLL(str(library))
         self.library = library
         lib = self._lib
         lib.wievle_ctrl_new.restype = ctypes.c_void_p
@@ -507,7 +654,6 @@ class NativeStep:
         if handle is not None and handle.value:
             self._lib.wievle_ctrl_free(handle)
             self._handle = None
-            _ctypes.dlclose(self._lib._handle)   # each instance maps its own copy
 
     def reset(self, x0: np.ndarray) -> int:
         """``wievle_ctrl_reset``; returns its code."""

@@ -35,8 +35,8 @@ Solver: our own sequential quadratic programming loop rather than CasADi ``sqpme
 Measured on this problem: sqpmethod + qrqp needed 19-29 iterations at ~33 ms (exact
 Hessian, regularised), a Gauss-Newton ``hess_lag`` made it fail, and hpipm either failed
 on the x_0-eliminated structure or ran 23 ms per QP without converging; ipopt solves the
-same NLP (~110 ms warm). Each iteration of the loop (C, ``solve`` in
-``controllers/native/wievle_ctrl.c``) is
+same NLP (~110 ms warm). Each iteration of the loop (C, ``wv_solve`` in
+``controllers/native/wv_osqp.c``) is
 
 1. F, dF/dx, dF/du at every stage from the generated shooting map of one stage (the
    stages are independent: the 6-DOF model shares them between two threads);
@@ -97,7 +97,7 @@ _ITERATE_SHARE = 0.5
 # SQP kept ten (with one it stalled in mpc-corridor). docs/mpc.md has the numbers.
 _RTI_SCALING = 1
 # Threads for the shooting map's Jacobians in the C step, by model: each takes a share of
-# the stages (controllers/native/wievle_ctrl.c; the thrusts do not depend on the count).
+# the stages (controllers/native/wv_stages.c; the thrusts do not depend on the count).
 # Measured with `wievle bench mpc`, in the same runs as the one-thread code: two took the
 # 6-DOF map from 1.09-1.42 to 0.66-0.74 ms per step; on the 4-DOF map (0.15 ms) they did
 # not help (0.16-0.19 ms, and the full SQP's 2.0-2.1 went to 2.5 ms): handing a range to a

@@ -3,7 +3,7 @@
 The OCP of :mod:`wievle_ocp.controllers.nmpc`'s docstring for the 4-DOF prediction in open water
 with the disturbance observer off (d = 0, T_ref = the nominal hover trim, full thruster
 health, no thrust-rate cost or limit), stated here independently of the C step's SQP
-(``controllers/native/wievle_ctrl.c``): shooting map
+(``controllers/native/wv_osqp.c``): shooting map
 (:func:`wievle_ocp.controllers.prediction.shooting_map`), thrust box, hard velocity bounds,
 position,
 yaw residual 2 sin(e/2), velocity, Riccati terminal and effort costs. IPOPT (interior
@@ -16,8 +16,8 @@ of the SQP's converged plan (``tests/test_regressions.py``) and the yardstick of
 out: use it where they are inactive.
 
 :func:`governed_reference` and :func:`model_state` restate what the C step does to its
-inputs before it solves (``wievle_ctrl_step_ex`` and ``solve`` in ``wievle_ctrl.c``), so
-the same problem can be posed here.
+inputs before it solves (``wievle_ctrl_step_ex`` in ``wievle_ctrl.c``, ``wv_solve`` in
+``wv_osqp.c``), so the same problem can be posed here.
 """
 
 from __future__ import annotations

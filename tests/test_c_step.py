@@ -6,9 +6,19 @@ is the same problem's library without them, fed the same calls.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-from wievle_ocp.controllers.native import NativeStep
+from wievle_ocp.controllers.native import (
+    CFLAGS,
+    WARNINGS,
+    CompilerWarning,
+    NativeBuildError,
+    NativeStep,
+    compiler,
+    run_compiler,
+)
 from wievle_ocp.models.trim import HOVER_DEPTH_M
 
 from wievle_ocp.export import ExportRequest, build_controller
@@ -57,3 +67,41 @@ def test_a_refused_matrix_update_is_sent_again(controller, scenario):
     assert code == plain_code == 0
     np.testing.assert_allclose(thrust, plain_thrust, rtol=0.0, atol=TOL_N)
     np.testing.assert_allclose(hooked.plan()[0], plain.plan()[0], rtol=0.0, atol=TOL_N)
+
+
+@pytest.mark.parametrize("controller", ["nmpc-rt", "nmpc-6dof-rt", "mpc-linear"])
+def test_two_controllers_of_one_problem_share_nothing(controller):
+    """Two controllers of the same problem in one process (one load of the library),
+    stepped alternately on different runs, each give what one controller alone gives on
+    its run: bit for bit (the same code on the same data; any state shared between them,
+    as OSQP's generated workspace once was, would mix the runs)."""
+    problem = build_controller(ExportRequest(controller, scenario="pose-fig35")).problem
+    starts = (_at(0.5, 0.2, 0.1), _at(-1.0, 0.6, 1.0))
+    alone = []
+    for x0 in starts:   # each run by a new controller, alone (the others are gone)
+        step = NativeStep(problem)
+        step.reset(x0)
+        alone.append([step.step(0.1 * k, x0, AHEAD, False)[1] for k in range(8)])
+        del step
+    first, second = NativeStep(problem), NativeStep(problem)
+    for step, x0 in zip((first, second), starts, strict=True):
+        step.reset(x0)
+    together: list[list[np.ndarray]] = [[], []]
+    for k in range(8):
+        for i, (step, x0) in enumerate(zip((first, second), starts, strict=True)):
+            together[i].append(step.step(0.1 * k, x0, AHEAD, False)[1])
+    np.testing.assert_array_equal(np.array(together), np.array(alone))
+
+
+def test_the_compilers_warnings_are_shown_and_an_undeclared_call_is_an_error(tmp_path):
+    """Every compile of the step has WARNINGS: a warning reaches warnings.warn (it is not
+    discarded with the compiler's output), and a call to an undeclared function, which a
+    C99 compiler before GCC 14 accepts with a warning, fails the build."""
+    warned, undeclared = tmp_path / "warned.c", tmp_path / "undeclared.c"
+    warned.write_text("int f(int a) { int unused; return a; }\n")
+    undeclared.write_text("int f(void) { return g(); }\n")
+    flags = [compiler(), *CFLAGS, *WARNINGS, "-c", "-o", str(tmp_path / "x.o")]
+    with pytest.warns(CompilerWarning, match=r"(?s)warned\.c: .*unused variable"):
+        run_compiler([*flags, str(warned)], Path("warned.c"))
+    with pytest.raises(NativeBuildError, match="implicit declaration of function"):
+        run_compiler([*flags, str(undeclared)], Path("undeclared.c"))

@@ -3,7 +3,8 @@
 The oracle is the Python controller in a closed-loop run of the harness: the states and
 references it was called with are fed, line by line, to the exported example program
 built with ``make`` in a temporary directory, and every thrust must agree to 1e-6 N,
-through injected solver failures (fallback steps) and with a dead thruster.
+through injected solver failures (fallback steps) and with a dead thruster. Two exports
+link into one program (each under its own prefix), and the CMake build is the Makefile's.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pytest
 from wievle_ocp.controllers.horizon import HorizonController
 from wievle_ocp.controllers.native import CFLAGS, compile_jobs, library_path, object_path
 
+from wievle_ocp.cli import main
 from wievle_ocp.export import ExportRequest, build_controller, export
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario
@@ -57,15 +59,16 @@ def build(request: ExportRequest, folder: Path, full: bool, *make_args: str) -> 
     controllers/native.py) are put where make expects them, so make compiles the example
     program and links."""
     export(request, folder)
+    prefix = request.c_prefix()
     if not full:
-        for source, headers, flags in compile_jobs(folder):
+        for source, headers, flags in compile_jobs(folder, prefix=prefix):
             cached = object_path(source, headers, flags)
             if cached.is_file():
                 shutil.copyfile(cached, source.with_suffix(".o"))
                 source.with_suffix(".o").touch()
     subprocess.run(["make", "-j2", "-C", str(folder), *make_args], check=True,
                    capture_output=True)
-    return folder / "wievle_ctrl_example"
+    return folder / f"{prefix}_ctrl_example"
 
 
 def run_example(program: Path, lines: np.ndarray, *args: str) -> np.ndarray:
@@ -215,3 +218,124 @@ def test_the_library_key_follows_the_problem():
     a = build_controller(ExportRequest("mpc-linear", scenario="pose-fig35"))
     b = build_controller(ExportRequest("mpc-linear", scenario="mpc-corridor"))
     assert library_path(a.problem) != library_path(b.problem)   # walls: another QP
+
+
+TWO_CONTROLLERS_C = r"""/* Two exports in one program: lines of 17 numbers (as the example reads
+   them) -> "status T1 T2 T3 T4" of nmpc_rt, then of mpc_linear, stepped alternately. */
+#include <stdio.h>
+#include <stdlib.h>
+
+#include "mpc_linear_ctrl.h"
+#include "nmpc_rt_ctrl.h"
+
+int main(void) {
+  nmpc_rt_ctrl *a = nmpc_rt_ctrl_new();
+  mpc_linear_ctrl *b = mpc_linear_ctrl_new();
+  if (a == NULL || b == NULL) return 1;
+  double v[17], T[4];
+  int started = 0;
+  for (;;) {
+    for (int i = 0; i < 17; ++i)
+      if (scanf("%lf", &v[i]) != 1) goto done;
+    if (!started) {
+      nmpc_rt_ctrl_reset(a, v + 1);
+      mpc_linear_ctrl_reset(b, v + 1);
+      started = 1;
+    }
+    int status = nmpc_rt_ctrl_step(a, v[0], v + 1, v + 13, T);
+    printf("%d %.17g %.17g %.17g %.17g ", status, T[0], T[1], T[2], T[3]);
+    status = mpc_linear_ctrl_step(b, v[0], v + 1, v + 13, T);
+    printf("%d %.17g %.17g %.17g %.17g\n", status, T[0], T[1], T[2], T[3]);
+  }
+done:
+  nmpc_rt_ctrl_free(a);
+  mpc_linear_ctrl_free(b);
+  return 0;
+}
+"""
+
+
+def _global_symbols(library: Path) -> list[str]:
+    done = subprocess.run(["nm", "-g", "--defined-only", str(library)], capture_output=True,
+                          text=True, check=True)
+    return [line.split()[-1] for line in done.stdout.splitlines() if len(line.split()) == 3]
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm")
+def test_two_exports_link_into_one_program_and_give_their_python_thrusts(tmp_path):
+    """The exports of nmpc-rt and mpc-linear (default prefixes nmpc_rt, mpc_linear), linked
+    into one C program and stepped alternately on the same states and references (a
+    closed-loop run of nmpc-rt), each give what its Python controller gives on them. Each
+    library's global symbols are its API's alone, all under its prefix (OSQP, DAQP, CasADi
+    and the step's own are local: otherwise the link would fail on the two wv_data.c)."""
+    scenario = "pose-fig35"
+    lines = np.array(fly(ExportRequest("nmpc-rt", scenario=scenario))[0].lines[:120])
+    python = []
+    for controller in ("nmpc-rt", "mpc-linear"):
+        ctrl = build_controller(ExportRequest(controller, scenario=scenario))
+        ctrl.reset(lines[0, 1:13])
+        python.append(np.array([ctrl.step(row[0], row[1:13], row[13:17]) for row in lines]))
+    libraries = []
+    for controller, prefix in (("nmpc-rt", "nmpc_rt"), ("mpc-linear", "mpc_linear")):
+        folder = tmp_path / prefix
+        build(ExportRequest(controller, scenario=scenario), folder, full=False)
+        library = folder / f"lib{prefix}_ctrl.a"
+        symbols = _global_symbols(library)
+        assert f"{prefix}_ctrl_step" in symbols
+        assert all(name.startswith(f"{prefix}_ctrl_") for name in symbols), symbols
+        libraries.append(library)
+    (tmp_path / "two.c").write_text(TWO_CONTROLLERS_C)
+    program = tmp_path / "two"
+    subprocess.run(["cc", *CFLAGS, "-Wall", "-Wextra", "-Werror", f"-I{tmp_path / 'nmpc_rt'}",
+                    f"-I{tmp_path / 'mpc_linear'}", str(tmp_path / "two.c"),
+                    *map(str, libraries), "-lm", "-o", str(program)], check=True)
+    text = "\n".join(" ".join(repr(float(v)) for v in row) for row in lines) + "\n"
+    done = subprocess.run([str(program)], input=text, capture_output=True, text=True,
+                          check=True)
+    out = np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
+    assert out.shape == (len(lines), 10)
+    for i, thrust in enumerate(python):
+        np.testing.assert_allclose(out[:, 5 * i + 1:5 * i + 5], thrust, rtol=0.0, atol=TOL_N)
+
+
+@pytest.mark.parametrize("controller", ["nmpc-6dof-rt", "mpc-linear"])
+def test_the_steps_own_files_build_as_pedantic_c99_without_a_warning(controller, tmp_path):
+    """The step's own files (the hand-written step and its constants; not the vendored
+    solver nor CasADi's generated code) compile with -std=c99 -pedantic -Werror besides
+    the export's -Wall -Wextra."""
+    request = ExportRequest(controller, scenario="mpc-corridor")
+    folder = tmp_path / "export"
+    export(request, folder)
+    prefix = request.c_prefix()
+    step = [f"{prefix}_ctrl.o", "wv_data.o"] + (
+        ["wv_daqp.o"] if controller == "mpc-linear" else ["wv_osqp.o", "wv_stages.o"])
+    done = subprocess.run(["make", "-C", str(folder), "STEP_FLAGS=-pedantic -Werror", *step],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "-pedantic -Werror" in done.stdout and "warning" not in done.stderr
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
+def test_the_cmake_build_is_the_makefiles(tmp_path):
+    """The CMakeLists.txt of an export builds the same library (API symbols only) and an
+    example program that prints what the Makefile's prints, to the last digit."""
+    request = ExportRequest("mpc-linear", scenario="mpc-corridor", prefix="fallback")
+    lines = np.array(fly(request)[0].lines[:60])
+    made = build(request, tmp_path / "export", full=False)
+    source, binary = tmp_path / "export", tmp_path / "cmake-build"
+    for command in (["cmake", "-S", str(source), "-B", str(binary)],
+                    ["cmake", "--build", str(binary), "-j", "2"]):
+        subprocess.run(command, check=True, capture_output=True)
+    symbols = _global_symbols(binary / "libfallback_ctrl.a")
+    assert symbols and all(name.startswith("fallback_ctrl_") for name in symbols)
+    np.testing.assert_array_equal(run_example(binary / "fallback_ctrl_example", lines),
+                                  run_example(made, lines))
+
+
+def test_a_prefix_that_is_not_a_c_identifier_is_one_clear_error(tmp_path, capsys):
+    code = main(["export", "nmpc-rt", "--prefix", "2nd-ctrl", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == 2 and not (tmp_path / "x").exists()
+    assert err.strip().splitlines() == [
+        "wievle: error: --prefix: prefix '2nd-ctrl' is not a C identifier (letters, digits, "
+        "_; not starting with a digit)"]

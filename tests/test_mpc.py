@@ -477,7 +477,7 @@ def test_a_qp_failing_after_the_first_sqp_iteration_leaves_the_iterate_as_the_pl
 
 
 def test_a_reset_controller_plans_what_it_planned_before_a_run_with_long_qps():
-    """OSQP's memory is static and outlives a run; its adaptive rho changes once a QP runs
+    """OSQP's memory (the controller's) outlives a run; its adaptive rho changes once a QP runs
     past adaptive_rho_interval (50) ADMM iterations, as the first steps of an SQP allowed
     100 iterations do. The same first step (at rest moving at 3.5 m/s, target 3 m ahead)
     planned before and after such a run, with a reset in between, must agree: measured
