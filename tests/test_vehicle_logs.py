@@ -14,6 +14,7 @@ import json
 import os
 import struct
 from collections import Counter
+from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
 
@@ -55,14 +56,31 @@ def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
     return code, out.out, out.err
 
 
+def _messages(conn: object) -> Iterator[object]:
+    while (msg := conn.recv_msg()) is not None:
+        yield msg
+
+
 @cache
 def _oracle_tlog(path: Path) -> dict:
     """pymavlink's own reading: bad frames, frames per source, the vehicle's first and last
     time_boot_ms and its message counts."""
-    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    # mavutil's default dialect is MAVLink 1's "all"; ArduSub's ground stations read
+    # MAVLink 2 ardupilotmega (MAVProxy: MAVLINK20=1), as the reader under test does.
+    saved = os.environ.get("MAVLINK20"), mavutil.current_dialect
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("ardupilotmega")
+    try:
+        messages = list(_messages(mavutil.mavlink_connection(str(path), robust_parsing=True)))
+    finally:
+        if saved[0] is None:
+            os.environ.pop("MAVLINK20")
+        else:
+            os.environ["MAVLINK20"] = saved[0]
+        mavutil.set_dialect(saved[1])
     bad, unknown, sources, counts = 0, 0, Counter(), Counter()
     heartbeats, boot = {}, []
-    while (msg := conn.recv_msg()) is not None:
+    for msg in messages:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             bad += 1
@@ -382,3 +400,65 @@ def test_stretches_of_a_synthetic_dive(tmp_path: Path) -> None:
     assert parts[0].t1 == pytest.approx(10.0, abs=0.5)
     assert parts[1].t1 == pytest.approx(20.0, abs=0.5)
     assert parts[2].t1 == pytest.approx(30.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", [TLOG_411, TLOG_2023])
+def test_every_message_on_the_autopilot_clock(name: str) -> None:
+    """Every message type, with or without its own autopilot time (VFR_HUD, HEARTBEAT, the
+    2023 log's GPS_RAW_INT with time_usec 0), lies within the span of the vehicle's
+    time_boot_ms as pymavlink reads it (+- 1 s: telemetry latency)."""
+    ref = _oracle_tlog(_path(name))
+    log = _log(name)
+    t0, t1 = log.messages["ATTITUDE"].t[0], log.messages["ATTITUDE"].t[-1]
+    assert t1 - t0 == pytest.approx(ref["duration_s"], abs=0.5)
+    for kind, series in log.messages.items():
+        assert series.t[0] > t0 - 1.0 and series.t[-1] < t1 + 1.0, kind
+
+
+def _frame_v2(msgid: int, payload: bytes, system: int, component: int) -> bytes:
+    """A MAVLink 2 frame by hand (for ids the dialect lacks), checksum 0."""
+    return bytes([0xFD, len(payload), 0, 0, 0, system, component]) + \
+        msgid.to_bytes(3, "little") + payload + b"\x00\x00"
+
+
+def test_skips_counted_like_pymavlink(tmp_path: Path, json_dir: Path) -> None:
+    """A frame of an unknown message id, one with a broken checksum and one from the ground
+    station, among the vehicle's: each skipped under its reason and source, as pymavlink's
+    robust parse sees them (UNKNOWN_n, BAD_DATA, another source)."""
+    path = _write_tlog(tmp_path / "skips.tlog", [
+        (0.0, (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE)),
+        (0.1, (1, 1), mav.MAVLink_attitude_message(100, 0, 0, 0, 0, 0, 0)),
+        (0.2, (255, 190), mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS,
+                                                         mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)),
+        (0.3, (1, 1), mav.MAVLink_attitude_message(300, 0, 0, 0, 0, 0, 0))])
+    data = bytearray(path.read_bytes())
+    stamp = struct.pack(">Q", int(1.7e15))
+    broken = bytearray(_write_tlog(tmp_path / "one.tlog", [
+        (0.0, (1, 194), mav.MAVLink_distance_sensor_message(0, 20, 5000, 100, 0, 0, 0, 0))
+    ]).read_bytes())
+    broken[-1] ^= 0xFF                                      # its checksum
+    data += stamp + _frame_v2(60000, b"\x01\x02\x03", 1, 1) + bytes(broken)
+    path.write_bytes(bytes(data))
+    ref = _oracle_tlog(path)
+    with pytest.warns(UserWarning):
+        log = read_log(path)
+    skipped = {(k.reason, k.system, k.component, k.message): n for k, n in log.skipped.items()}
+    assert skipped == {("unknown_message", 1, 1, "msgid 60000"): 1,
+                       ("bad_crc", 1, 194, "DISTANCE_SENSOR"): 1,
+                       ("other_source", 255, 190, "HEARTBEAT"): 1}
+    assert (ref["unknown"], ref["bad"]) == (1, 1)
+    assert dict(log.sources) == dict(ref["sources"])
+
+
+@pytest.mark.filterwarnings("ignore:.*not in the log")
+@pytest.mark.filterwarnings("ignore:.*no output channel is a motor")
+def test_reboot_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The autopilot's clock running back (a reboot in the middle of the log) is refused
+    with the instants, not mixed into one time axis."""
+    records = [(0.0, (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
+    records += [(0.1 * k, (1, 1), mav.MAVLink_attitude_message(
+        (60_000 + 100 * k) if k < 50 else 100 * (k - 50), 0, 0, 0, 0, 0, 0)) for k in range(100)]
+    path = _write_tlog(tmp_path / "reboot.tlog", records)
+    code, _, err = _cli(capsys, "log", "info", str(path))
+    _one_error_line(code, err, path)
+    assert "runs back from 64.9 s to 0.0 s" in err
