@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import warnings
 from collections import Counter
 from collections.abc import Iterator
 from functools import cache
@@ -20,10 +21,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink import DFReader, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
-from wievle_ocp.vehicle_logs import read_log
+from wievle_ocp.vehicle_logs import LogError, read_log
+from wievle_ocp.vehicle_logs.info import summary
 from wievle_ocp.vehicle_logs.segments import stretches
 
 from wievle_ocp.cli import main
@@ -462,3 +466,44 @@ def test_reboot_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[
     code, _, err = _cli(capsys, "log", "info", str(path))
     _one_error_line(code, err, path)
     assert "runs back from 64.9 s to 0.0 s" in err
+
+
+_EDITS = st.lists(st.tuples(st.sampled_from(["insert", "delete", "flip"]),
+                            st.floats(0.0, 1.0), st.binary(min_size=1, max_size=64)),
+                  min_size=1, max_size=12)
+
+
+def _damage(data: bytes, edits: list[tuple[str, float, bytes]]) -> bytes:
+    out = bytearray(data)
+    for kind, where, junk in edits:
+        at = int(where * (len(out) - 1))
+        if kind == "insert":
+            out[at:at] = junk
+        elif kind == "delete":
+            del out[at:at + len(junk)]
+        else:
+            out[at:at + len(junk)] = bytes(b ^ 0xA5 for b in out[at:at + len(junk)])
+    return bytes(out)
+
+
+@pytest.mark.parametrize("name, cut", [(TLOG_411, 150_000), (BIN, None)])
+def test_damaged_logs_read_or_refused(name: str, cut: int | None, tmp_path: Path) -> None:
+    """Bytes inserted, deleted or flipped anywhere (hypothesis): the log reads (with what
+    was lost counted) or is refused with a LogError, never another exception."""
+    data = _path(name).read_bytes()[:cut]
+    path = tmp_path / name
+
+    @settings(max_examples=12, deadline=None, derandomize=True)
+    @given(edits=_EDITS)
+    def check(edits: list[tuple[str, float, bytes]]) -> None:
+        path.write_bytes(_damage(data, edits))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                log = read_log(path)
+            except LogError as exc:
+                assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+                return
+        summary(log)                      # the info summary is computable too
+
+    check()

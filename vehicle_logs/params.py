@@ -21,6 +21,7 @@ naming it (:meth:`LoggedParams.warnings`); the ground pressure then is
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -47,8 +48,10 @@ class LoggedParams:
     values: Mapping[str, float]
 
     def get(self, name: str) -> float | None:
-        """The logged value, or None."""
-        return self.values.get(name)
+        """The logged value, or None (also for a non-finite one: a DataFlash record has no
+        checksum, so a corrupt PARM can hold anything)."""
+        value = self.values.get(name)
+        return value if value is not None and math.isfinite(value) else None
 
     @property
     def frame(self) -> str | None:
