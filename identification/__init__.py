@@ -1,9 +1,12 @@
 """System identification of the WIEVLE from flight logs (``wievle identify``) and the design
 of the experiment that makes it identifiable (``wievle excite``).
 
-A package of its own, above ``models/`` and ``estimation/`` (it imports both: the vehicle
-model and the sensor specs that weigh the measurements) and below the CLI, like
-``studies/``: it is a design tool that fits a preset, not part of the vehicle model.
+A package of its own, a design tool that fits a preset, not part of the vehicle model: it
+sits beside ``studies/`` and ``tuning/``, above the harness (``wievle excite`` flies its
+candidate experiments through ``wievle_ocp.simulate`` and the executor) and so above
+``models/``, ``controllers/`` and ``estimation/`` (the vehicle model, the sensor specs that
+weigh the measurements), below the CLI; it imports neither ``studies/`` nor ``tuning/``
+(the import contract in pyproject.toml, docs/design.md).
 
 - :mod:`wievle_ocp.identification.model`: the equations of motion with chosen parameters as CasADi
   symbols;

@@ -4,6 +4,7 @@ import importlib.metadata
 import json
 
 import pytest
+from wievle_ocp.studies.control import run_case
 
 from wievle_ocp.cli import main
 from wievle_ocp.scenario import scenario_names
@@ -158,8 +159,6 @@ def test_sim_with_another_preset(tmp_path, capsys):
 
 
 def test_control_study_cases_fly_with_the_requested_preset():
-    from wievle_ocp.studies.control import run_case
-
     row = run_case(("vel-surge-pos", "pid", "physical"))
     assert "error" not in row and row["preset"] == "physical"
     assert run_case(("vel-surge-pos", "pid", "thesis"))["preset"] == "thesis"

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from wievle_ocp.controllers.cascade import load_pid_gains
+from wievle_ocp.controllers.mpc_config import load_mpc_config
+from wievle_ocp.tuning.command import without_shared_penalties
 from wievle_ocp.tuning.space import tuning_space
 
 from wievle_ocp.cli import main
@@ -47,15 +49,27 @@ def _fly(argv: list[str], out: Path) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-def test_tuned_no_worse_on_validation(tuned: Path) -> None:
-    """Tuned <= shipped on the validation set, and the report says by how much."""
+# Seed 1 of TUNE finds ~21 % lower cost than the shipped gains on the tuning set and ~21 %
+# on validation. 10 % leaves room for floating-point differences between machines, while a
+# search that never leaves the shipped gains (0 %) fails.
+IMPROVES_BY = 0.10
+
+
+def test_best_candidate_beats_the_shipped_gains(tuned: Path) -> None:
+    """The search's own best candidate, before the validation picks the file to write, is
+    better than the shipped gains on the tuning set it searched and on the validation
+    scenario it never flew (there is room: the shipped gains were set for the step-response
+    goals of docs/pid.md, not against this cost); the file written is that candidate."""
     rep = json.loads((tuned / "report.json").read_text())
-    v = rep["validation"]
-    assert v["tuned_cost"] <= v["shipped_cost"]
+    t, v = rep["tuning"], rep["validation"]
+    assert t["best"] != 0                                    # candidate 0 is the shipped file
+    assert t["best_cost"] < (1 - IMPROVES_BY) * t["shipped_cost"]
+    assert v["candidate_cost"] < (1 - IMPROVES_BY) * v["shipped_cost"]
+    assert v["kept"] == "tuned" and v["tuned_cost"] == v["candidate_cost"]
+    assert rep["tuned_values"] == rep["history"][t["best"]]["values"]
     assert v["improvement_pct"] == pytest.approx(
         100 * (v["shipped_cost"] - v["tuned_cost"]) / v["shipped_cost"])
-    assert f"{v['improvement_pct']:.3g} % lower" in (tuned / "report.md").read_text() \
-        or v["kept"] == "shipped"
+    assert f"{v['improvement_pct']:.3g} % lower" in (tuned / "report.md").read_text()
     # candidate 0 is the shipped file (controllers/gains/physical.toml), knob by knob
     shipped = tomllib.loads((Path(__file__).parents[1] / "controllers" / "gains"
                              / "physical.toml").read_text())
@@ -64,7 +78,6 @@ def test_tuned_no_worse_on_validation(tuned: Path) -> None:
         for key in knob.entries[0]:
             value = value[key]
         assert rep["history"][0]["values"][knob.name] == value, knob.name
-    assert rep["tuning"]["best_cost"] <= rep["tuning"]["shipped_cost"]
     assert len(rep["history"]) == rep["candidates"] == 10
     assert (tuned / "history.png").stat().st_size > 5_000
 
@@ -157,8 +170,6 @@ def test_mpc_file_of_a_candidate(controller: str, tmp_path: Path) -> None:
     """The mpc.toml of a candidate at the far corner of every range loads with the MPCs'
     own loader, has every key of the shipped file, the tuned ones changed by the knob and
     the rest as shipped."""
-    from wievle_ocp.controllers.mpc_config import load_mpc_config
-
     space = tuning_space(controller, "physical")
     shipped = load_mpc_config("physical")
     corner = np.array([k.high for k in space.knobs])
@@ -179,8 +190,6 @@ def test_mpc_file_of_a_candidate(controller: str, tmp_path: Path) -> None:
 def test_shared_penalties_taken_out_of_both() -> None:
     """A wall both tunings touch is removed from both; one only the shipped touches is
     kept (it is a difference between them)."""
-    from wievle_ocp.tuning.command import without_shared_penalties
-
     both = ({"total": 1008.0, "wall": 1000.0}, {"total": 1006.0, "wall": 1000.0})
     one = ({"total": 1010.0, "wall": 1000.0}, {"total": 4.0, "wall": 0.0})
     assert without_shared_penalties([both, one]) == {"shipped": (8.0 + 1010.0) / 2,

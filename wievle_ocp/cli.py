@@ -37,6 +37,7 @@ import numpy as np
 from wievle_ocp import __version__
 from wievle_ocp.cache_command import add_parser as add_cache_parser
 from wievle_ocp.compute import as_table, compute_model
+from wievle_ocp.controllers import controller_names
 from wievle_ocp.export import add_parser as add_export_parser
 from wievle_ocp.identification.command import add_parser as add_identify_parser
 from wievle_ocp.models.validation import InputError, did_you_mean
@@ -152,7 +153,6 @@ def _cmd_report(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- EKF study
 def _cmd_study(args: argparse.Namespace) -> int:
     if args.what == "control":
-        from wievle_ocp.controllers import controller_names
         from wievle_ocp.studies.control import write_report as write_control_report
 
         for name in args.mc_controllers or ():
