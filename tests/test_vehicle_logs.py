@@ -245,20 +245,31 @@ def test_truncated_and_corrupted_tlog(tmp_path: Path,
 
 def test_truncated_and_corrupted_dataflash(tmp_path: Path,
                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """A DataFlash log cut mid-record, or with random bytes inserted (no checksum guards
+    its records), still reads with the autopilot's span of time; one whose format record
+    is broken (ATT's format string) is one error line."""
     data = _path(BIN).read_bytes()
     rng = np.random.default_rng(5)
     corrupt = bytearray(data)
     for at in np.sort(rng.choice(len(data), size=20, replace=False))[::-1]:
         corrupt[at:at] = rng.integers(0, 256, size=16).astype(np.uint8).tobytes()
-    for name, content in (("cut.BIN", data[:len(data) // 2 + 5]), ("corrupt.BIN",
-                                                                  bytes(corrupt))):
+    for name, content in (("cut.BIN", data[:len(data) // 2 + 5]),
+                          ("corrupt.BIN", bytes(corrupt))):
         path = tmp_path / name
         path.write_bytes(content)
-        code, out, err = _cli(capsys, "log", "info", str(path))
-        if code == 0:
-            assert "ArduSub V4.1.0" in out and "Traceback" not in err
-        else:
-            _one_error_line(code, err, path)
+        code, _, err = _cli(capsys, "log", "info", str(path), "--json", f"{path}.json")
+        assert code == 0, err
+        info = json.loads(Path(f"{path}.json").read_text())
+        assert info["firmware"] == "ArduSub V4.1.0" and info["motors"] == 6
+        full = _log(BIN)
+        assert info["start_s"] == pytest.approx(full.start_s, abs=1e-3)
+        assert info["end_s"] <= full.end_s + 1e-3
+    at = data.find(b"ATT\x00") + 4               # the FMT record's format string
+    broken = tmp_path / "fmt.BIN"
+    broken.write_bytes(data[:at] + b"1" + data[at + 1:])
+    code, _, err = _cli(capsys, "log", "info", str(broken))
+    _one_error_line(code, err, broken)
+    assert "Unsupported format char" in err
 
 
 def _write_tlog(path: Path, records: list[tuple[float, tuple[int, int], object]]) -> Path:
