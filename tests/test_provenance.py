@@ -23,15 +23,10 @@ def _git(cwd, *args):
 
 
 def test_version_is_the_installed_distributions(monkeypatch):
+    """The distribution's version (the commit, against git, in tests/test_run_files.py)."""
     info = provenance.version_info()
     assert info["wievle-ocp"] == importlib.metadata.version("wievle-ocp")
     assert wievle_ocp.__version__ == info["wievle-ocp"]
-    checkout = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                              capture_output=True, text=True, check=False)
-    if shutil.which("git") and checkout.returncode == 0:
-        assert info["commit"] == checkout.stdout.strip()
-    else:
-        assert "commit" not in info
     assert provenance.with_version({"a": 1}) == {"version": info, "a": 1}
     assert list(provenance.with_version({"a": 1})) == ["version", "a"]
     monkeypatch.setattr(provenance, "DISTRIBUTION", "wievle-ocp-never-installed")

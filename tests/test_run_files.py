@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from wievle_ocp import provenance
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.results import SimResult
 from wievle_ocp.run_files import write_run
@@ -33,17 +34,31 @@ def _read_csv(path):
     return {name: data[:, j] for j, name in enumerate(header)}
 
 
+def head_commit():
+    """``git rev-parse --short HEAD`` of the checkout the tests run from (None outside one)."""
+    try:
+        git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                             capture_output=True, text=True, check=False)
+    except OSError:                                 # no git
+        return None
+    return git.stdout.strip() if git.returncode == 0 else None
+
+
 @pytest.fixture(scope="module")
 def surge(tmp_path_factory):
-    """The open-loop surge pulse (a plain SimResult) and the folder write_run wrote."""
+    """The open-loop surge pulse (a plain SimResult), the folder write_run wrote, and the
+    checkout's HEAD just before and after (a commit in between is either)."""
     result = simulate(load_scenario("ol-surge-pos"))
     assert type(result) is SimResult
     out = tmp_path_factory.mktemp("surge")
-    return result, out, write_run(result, out)
+    provenance.version_info.cache_clear()          # asked of git again, at this write
+    before = head_commit()
+    written = write_run(result, out)
+    return result, out, written, {before, head_commit()}
 
 
 def test_a_run_writes_its_files_and_nothing_else(surge):
-    _, out, written = surge
+    _, out, written, _ = surge
     expected = {"timeseries.csv", "timeseries.npz", "metrics.json", *FIGURES}
     assert {p.name for p in written} == expected
     assert {p.name for p in out.iterdir()} == expected          # no temporaries left
@@ -53,7 +68,7 @@ def test_a_run_writes_its_files_and_nothing_else(surge):
 
 def test_the_time_series_reads_back_as_the_run(surge):
     """Every column of the CSV and the NPZ, by name, against the result's own arrays."""
-    result, out, _ = surge
+    result, out, _, _ = surge
     expected = {"t_s": result.t, **{n: result.x[:, i] for i, n in enumerate(STATES)}}
     for label, arr in (("ref", result.reference), ("T_cmd", result.thrust_cmd),
                        ("T_act", result.thrust_act), ("pwm", result.pwm)):
@@ -70,18 +85,16 @@ def test_the_time_series_reads_back_as_the_run(surge):
 
 
 def test_metrics_json_is_the_runs_metrics_and_the_version(surge):
-    result, out, _ = surge
+    result, out, _, heads = surge
     written = json.loads((out / "metrics.json").read_text())
     version = written.pop("version")
     assert written == json.loads(json.dumps(compute_metrics(result)))
     assert METRIC_KEYS <= set(written)
     assert version["wievle-ocp"] == importlib.metadata.version("wievle-ocp")
-    git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                         capture_output=True, text=True, check=False)
-    if git.returncode == 0:       # the tests run from the checkout
-        assert version["commit"] == git.stdout.strip()
-    else:
+    if heads == {None}:           # not run from a checkout (or no git)
         assert "commit" not in version
+    else:
+        assert version["commit"] in heads
 
 
 def test_a_run_with_an_estimator_and_walls_writes_its_extra_columns_and_sections(tmp_path):
