@@ -198,13 +198,17 @@ def test_shared_penalties_taken_out_of_both() -> None:
 
 @pytest.mark.campaign
 def test_pid_campaign_default_budget(tmp_path: Path) -> None:
-    """The full-budget version (campaign: ~4 min): `wievle tune pid` on its defaults (60
-    candidates, the default tuning and validation sets): better than shipped on the
-    tuning set, no worse on validation."""
+    """The full-budget version (campaign: ~5 min): `wievle tune pid` on its defaults (60
+    candidates, the default tuning and validation sets). Its best candidate, before the
+    choice, beats the shipped gains by IMPROVES_BY on the tuning set (seed 0: 25 %) and on
+    validation once the wall penalty both tunings pay in mpc-corridor is taken out of both
+    (22 %; with it, 0.7 %)."""
     out = tmp_path / "pid"
     assert main(["tune", "pid", "--preset", "physical", "--seed", "0", "--out",
                  str(out)]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["candidates"] == 60
-    assert rep["validation"]["tuned_cost"] <= rep["validation"]["shipped_cost"]
-    assert rep["tuning"]["best_cost"] < rep["tuning"]["shipped_cost"]
+    assert rep["tuning"]["best_cost"] < (1 - IMPROVES_BY) * rep["tuning"]["shipped_cost"]
+    fair = rep["validation"]["without_shared_penalties"]
+    assert fair["candidate"] < (1 - IMPROVES_BY) * fair["shipped"]
+    assert rep["validation"]["kept"] == "tuned"
