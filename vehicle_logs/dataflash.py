@@ -6,7 +6,8 @@ the FMT/FMTU/UNIT/MULT records that describe the format carry none and are not k
 Messages with an instance field (BARO, IMU, MAG: several sensors) are split per instance
 as ``BARO[0]``, ``BARO[1]``, the names pymavlink's ``mavlogdump`` uses. DataFlash records
 have no checksum: DFReader skips bytes until the next record header; the bytes that belong
-to no record read are counted (``skipped_bytes``).
+to no record read are counted (``skipped_bytes``), and a record whose time is far out of
+sequence with its neighbours' is corrupt, skipped and counted (``bad_time``).
 """
 
 from __future__ import annotations
@@ -15,16 +16,19 @@ import contextlib
 import io
 import os
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 from pymavlink import DFReader
 from wievle_ocp.vehicle_logs.errors import LogError
+from wievle_ocp.vehicle_logs.frames import Skip
 from wievle_ocp.vehicle_logs.raw import RawLog, numeric_series
 
 HEAD = bytes([0xA3, 0x95])  # DFReader_binary.HEAD1, HEAD2: every record starts with them
+SEQUENCE_WINDOW = 17
+OUT_OF_SEQUENCE_S = 10.0
 
 
 @contextlib.contextmanager
@@ -56,35 +60,58 @@ def read_dataflash(path: Path) -> RawLog:
     LogError
         DFReader cannot parse the file, or it holds no timed message.
     """
-    by_type: dict[str, list] = defaultdict(list)
-    params: dict[str, float] = {}
-    texts: list[str] = []
+    records: list[tuple[str, str, list[tuple[str, object]], float]] = []
     used = 0
     with _quiet():
         try:
             reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
             while (msg := reader.recv_msg()) is not None:
                 used += msg.fmt.len
-                name = msg.get_type()
-                if name == "PARM":
-                    params[msg.Name] = float(msg.Value)
-                elif name == "MSG":
-                    texts.append(msg.Message)
-                fields = msg.get_fieldnames()
-                if "TimeUS" not in fields:
-                    continue
+                kind, fields = msg.get_type(), msg.get_fieldnames()
+                name = kind
                 instance = msg.fmt.instance_field
                 if instance is not None and instance in fields:
-                    name = f"{name}[{getattr(msg, instance)}]"
-                by_type[name].append([(f, getattr(msg, f)) for f in fields])
+                    name = f"{kind}[{getattr(msg, instance)}]"
+                records.append((kind, name, [(f, getattr(msg, f)) for f in fields],
+                                float(msg.TimeUS) if "TimeUS" in fields else np.nan))
         # DFReader raises assorted exceptions (struct, index, recursion) on a corrupt file.
         except Exception as exc:  # noqa: BLE001
             raise LogError(f"{path}: not a readable DataFlash log (pymavlink's DFReader: "
                            f"{exc})") from None
+    bad = _out_of_sequence(np.array([r[3] for r in records]) * 1e-6)
+    skipped = Counter(Skip("bad_time", -1, -1, r[0]) for r, b in zip(records, bad, strict=True)
+                      if b)
+    kept = [r for r, b in zip(records, bad, strict=True) if not b]
+    params = {dict(f)["Name"]: float(dict(f)["Value"]) for kind, _, f, _ in kept
+              if kind == "PARM"}
+    texts = [str(dict(f)["Message"]) for kind, _, f, _ in kept if kind == "MSG"]
+    by_type: dict[str, list] = defaultdict(list)
+    for _, name, fields, time_us in kept:
+        if np.isfinite(time_us):
+            by_type[name].append((time_us * 1e-6, fields))
     if not by_type:
         raise LogError(f"{path}: not a DataFlash log (no timed message)")
-    messages = {name: numeric_series(np.array([dict(r)["TimeUS"] for r in records],
-                                              dtype=float) * 1e-6, records)
-                for name, records in by_type.items()}
-    return RawLog("dataflash", None, messages, params, texts, {}, {},
+    messages = {name: numeric_series(np.array([t for t, _ in items]), [f for _, f in items])
+                for name, items in by_type.items()}
+    return RawLog("dataflash", None, messages, params, texts, {}, dict(skipped),
                   max(path.stat().st_size - used, 0))
+
+
+def _out_of_sequence(t: np.ndarray) -> np.ndarray:
+    """Records whose time [s] lies more than :data:`OUT_OF_SEQUENCE_S` from the median of
+    the :data:`SEQUENCE_WINDOW` records around it in file order (records without a time
+    are never out of sequence). The logger writes records as it goes, so neighbours are
+    milliseconds apart; a record far from them is corrupt (no checksum guards its bytes).
+    The median follows a real jump in time (logging paused) at once, so only outliers
+    are refused."""
+    half = SEQUENCE_WINDOW // 2
+    finite = np.isfinite(t)
+    times = t[finite]
+    bad = np.zeros(len(t), dtype=bool)
+    if len(times) <= SEQUENCE_WINDOW:
+        return bad
+    padded = np.pad(times, half, mode="edge")
+    median = np.median(np.lib.stride_tricks.sliding_window_view(padded, SEQUENCE_WINDOW),
+                       axis=1)
+    bad[finite] = np.abs(times - median) > OUT_OF_SEQUENCE_S
+    return bad
