@@ -208,9 +208,10 @@ def test_bad_files_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[st
     text.write_text("this is not a log\n" * 200)
     for path, problem in ((tmp_path / "missing.tlog", "file not found"),
                           (empty, "empty file"), (text, "not a MAVLink telemetry log")):
-        code, _, err = _cli(capsys, "log", "info", str(path))
-        _one_error_line(code, err, path)
-        assert problem in err
+        for command in (["info"], ["plot", "--out", str(tmp_path / "plots")]):
+            code, _, err = _cli(capsys, "log", command[0], str(path), *command[1:])
+            _one_error_line(code, err, path)
+            assert problem in err
 
 
 def test_truncated_and_corrupted_tlog(tmp_path: Path,

@@ -84,7 +84,3 @@ def _runs(grid: np.ndarray, reason: np.ndarray) -> list[Stretch]:
             start = k
     return out
 
-
-def usable_segments(log: VehicleLog) -> list[tuple[float, float]]:
-    """[(t0, t1), ...] of the stretches usable for identification [s]."""
-    return [(s.t0, s.t1) for s in stretches(log) if s.usable]
