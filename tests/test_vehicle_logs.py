@@ -315,16 +315,20 @@ def test_autopilot_clock(tmp_path: Path) -> None:
     """SERVO_OUTPUT_RAW's uint32 time_usec across its 2^32 us wrap, and VFR_HUD (no
     autopilot time) placed through the arrival clock, both land on the boot clock. The
     ground station's clock here runs 1000 s off the autopilot's and drifts by 100 ppm
-    (20 ms over the 200 s); the link's latency is 1 ms plus an exponential tail (mean
-    10 ms), as a serial or UDP link's is."""
+    (20 ms over the 200 s) and is set back by 30 s halfway; the link's latency is 1 ms
+    plus an exponential tail (mean 10 ms), as a serial or UDP link's is; five ATTITUDE
+    frames' arrival stamps are corrupt (their checksums do not cover them)."""
     rng = np.random.default_rng(1)
     boot = 4200.0 + 0.1 * np.arange(2000)              # crosses 2^32 us = 4294.967 s
     latency = 0.001 + rng.exponential(0.01, size=boot.size)
-    arrival = 1000.0 + boot * (1.0 + 1e-4) + latency
+    arrival = 1000.0 + boot * (1.0 + 1e-4) + latency - 30.0 * (np.arange(boot.size) >= 1000)
+    stamp_error = np.zeros(boot.size)
+    stamp_error[rng.choice(boot.size, size=5, replace=False)] = [3e5, -3e5, 3e5, -3e5, -3e5]
     records = [(arrival[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
-    for b, a in zip(boot, arrival, strict=True):
+    for b, a, e in zip(boot, arrival, stamp_error, strict=True):
         records += [
-            (a, (1, 1), mav.MAVLink_attitude_message(int(round(b * 1e3)), 0, 0, 0, 0, 0, 0)),
+            (a + e, (1, 1), mav.MAVLink_attitude_message(int(round(b * 1e3)), 0, 0, 0, 0, 0,
+                                                         0)),
             (a, (1, 1), mav.MAVLink_servo_output_raw_message(
                 int(round(b * 1e6)) & 0xFFFFFFFF, 0, *([1500] * 16))),
             (a, (1, 1), mav.MAVLink_vfr_hud_message(0, 0, 0, 0, -b, 0))]

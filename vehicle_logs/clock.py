@@ -16,22 +16,33 @@ station's arrival time (wall clock, after the link's latency). Every series of a
 - A message with no autopilot time (VFR_HUD, HEARTBEAT, PARAM_VALUE, ...) is placed by
   mapping its arrival time onto boot time, rather than dropped: its rate and its values are
   then on the one clock. The mapping comes from the messages that carry both clocks:
-  arrival = boot + offset + latency, with latency >= 0, so in each :data:`WINDOW_S` of
-  arrival time the largest (boot - arrival) (the least delayed frame) is the offset there;
-  offsets are interpolated linearly between windows' centres and held beyond. The error of
-  a placed message is then the link's latency jitter (tens of ms over a serial or UDP
-  link), well inside the 2-20 Hz sample intervals of telemetry.
+  arrival = boot + offset + latency, with latency >= 0, so in each stretch of frames the
+  largest (boot - arrival) (the least delayed frame) is the offset there. A stretch is
+  :data:`WINDOW_S` of boot time, and a new one starts where the offset steps (the ground
+  station's clock was set); a frame takes the offset of the stretch it lies in by its
+  position in the file (the order the frames were recorded in, monotone whatever the
+  ground station's clock did). A frame whose offset is more than :data:`STAMP_OUTLIER_S`
+  from the running median of its :data:`STAMP_WINDOW` neighbours' has a corrupt arrival
+  stamp (the frame's checksum does not cover the stamp) and is left out of the mapping.
+  The error of a placed message is then its own latency above the stretch's least, plus
+  the clocks' drift over one stretch (1 ms at 100 ppm): tens of ms over a serial or UDP
+  link, well inside the 2-20 Hz sample intervals of telemetry.
+- A boot clock that runs back by more than :data:`REBOOT_S` in file order is a reboot:
+  one log would hold two boot clocks, so it is refused.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from wievle_ocp.vehicle_logs.errors import LogError
+from wievle_ocp.vehicle_logs.series import running_median
 
 WINDOW_S = 10.0
 USEC_AGREEMENT_S = 5.0
 UINT32_US_S = 2.0**32 * 1e-6
 REBOOT_S = 5.0  # a boot clock that runs back by more than this: the autopilot rebooted
+STAMP_WINDOW = 17
+STAMP_OUTLIER_S = 1.0  # latency spikes stay under it; a corrupt stamp is off by far more
 
 
 class ArrivalToBoot:
@@ -39,8 +50,10 @@ class ArrivalToBoot:
 
     Parameters
     ----------
+    position : (n,) array
+        The frames' positions in the file (increasing) that carry an autopilot time.
     arrival_s, boot_s : (n,) arrays
-        Both clocks of the frames that carry an autopilot time.
+        Their arrival and boot times.
     source : str
         The file, named in errors.
 
@@ -50,26 +63,33 @@ class ArrivalToBoot:
         No frame carries ``time_boot_ms``, or the boot clock runs back (a reboot).
     """
 
-    def __init__(self, arrival_s: np.ndarray, boot_s: np.ndarray, source: str) -> None:
+    def __init__(self, position: np.ndarray, arrival_s: np.ndarray, boot_s: np.ndarray,
+                 source: str) -> None:
         if len(arrival_s) == 0:
             raise LogError(f"{source}: no message of the vehicle carries the autopilot's "
                            "time (time_boot_ms)")
-        order = np.argsort(arrival_s, kind="stable")
-        arrival_s, boot_s = arrival_s[order], boot_s[order]
         back = np.flatnonzero(np.diff(boot_s) < -REBOOT_S)
         if back.size:
             k = back[0]
             raise LogError(f"{source}: the autopilot's clock runs back from "
                            f"{boot_s[k]:.1f} s to {boot_s[k + 1]:.1f} s (a reboot); split the "
                            "log at the reboot")
-        bins = np.floor((arrival_s - arrival_s[0]) / WINDOW_S).astype(int)
         offsets = boot_s - arrival_s
-        self._centre = np.array([arrival_s[bins == b].mean() for b in np.unique(bins)])
-        self._offset = np.array([offsets[bins == b].max() for b in np.unique(bins)])
+        median = running_median(offsets, STAMP_WINDOW)
+        good = np.abs(offsets - median) <= STAMP_OUTLIER_S
+        position, boot_s, offsets, median = (a[good] for a in (position, boot_s, offsets,
+                                                               median))
+        window = np.floor((boot_s - boot_s[0]) / WINDOW_S)
+        first = np.flatnonzero(np.r_[True, (np.diff(window) != 0)
+                                     | (np.abs(np.diff(median)) > STAMP_OUTLIER_S)])
+        self._start = position[first]
+        self._offset = np.maximum.reduceat(offsets, first)
 
-    def __call__(self, arrival_s: np.ndarray) -> np.ndarray:
-        """Boot time [s] of frames that arrived at ``arrival_s`` [s]."""
-        return arrival_s + np.interp(arrival_s, self._centre, self._offset)
+    def __call__(self, position: np.ndarray, arrival_s: np.ndarray) -> np.ndarray:
+        """Boot time [s] of the frames at ``position`` in the file that arrived at
+        ``arrival_s`` [s]."""
+        k = np.clip(np.searchsorted(self._start, position, side="right") - 1, 0, None)
+        return arrival_s + self._offset[k]
 
 
 def time_usec_seconds(raw_us: np.ndarray, mapped_s: np.ndarray, uint32: bool

@@ -25,6 +25,7 @@ from pymavlink import DFReader
 from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.frames import Skip
 from wievle_ocp.vehicle_logs.raw import RawLog, numeric_series
+from wievle_ocp.vehicle_logs.series import running_median
 
 HEAD = bytes([0xA3, 0x95])  # DFReader_binary.HEAD1, HEAD2: every record starts with them
 SEQUENCE_WINDOW = 17
@@ -104,14 +105,10 @@ def _out_of_sequence(t: np.ndarray) -> np.ndarray:
     milliseconds apart; a record far from them is corrupt (no checksum guards its bytes).
     The median follows a real jump in time (logging paused) at once, so only outliers
     are refused."""
-    half = SEQUENCE_WINDOW // 2
     finite = np.isfinite(t)
-    times = t[finite]
     bad = np.zeros(len(t), dtype=bool)
-    if len(times) <= SEQUENCE_WINDOW:
-        return bad
-    padded = np.pad(times, half, mode="edge")
-    median = np.median(np.lib.stride_tricks.sliding_window_view(padded, SEQUENCE_WINDOW),
-                       axis=1)
-    bad[finite] = np.abs(times - median) > OUT_OF_SEQUENCE_S
+    if finite.sum() > SEQUENCE_WINDOW:
+        times = t[finite]
+        bad[finite] = np.abs(times - running_median(times, SEQUENCE_WINDOW)) > \
+            OUT_OF_SEQUENCE_S
     return bad

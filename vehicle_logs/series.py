@@ -88,3 +88,12 @@ def sample_hold(t: np.ndarray, values: np.ndarray, grid: np.ndarray,
     ok[ok] &= (grid[ok] - t[j[ok]]) <= max_age_s
     out[ok] = values[j[ok]]
     return out
+
+
+def running_median(x: np.ndarray, window: int) -> np.ndarray:
+    """Median of the ``window`` (odd) values centred on each value of ``x``, the ends
+    padded with the first and last values."""
+    if len(x) == 0:
+        return np.asarray(x, dtype=float)
+    padded = np.pad(np.asarray(x, dtype=float), window // 2, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, window), axis=1)

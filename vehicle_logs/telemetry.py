@@ -18,16 +18,16 @@ def read_telemetry(path: Path, data: bytes, sysid: int | None = None) -> RawLog:
     :class:`~wievle_ocp.vehicle_logs.errors.LogError` on what cannot be read)."""
     tf = split_frames(path, data, sysid)
     by_type: dict[str, list] = defaultdict(list)
-    for arrival_s, msg in tf.frames:
-        by_type[msg.get_type()].append((arrival_s, msg))
-    pairs = [(a, m.time_boot_ms * 1e-3) for a, m in tf.frames if hasattr(m, "time_boot_ms")]
-    arrival, boot = (np.array(v, dtype=float) for v in zip(*pairs, strict=True)) if pairs \
-        else (np.zeros(0), np.zeros(0))
-    to_boot = ArrivalToBoot(arrival, boot, str(path))
+    for k, (arrival_s, msg) in enumerate(tf.frames):
+        by_type[msg.get_type()].append((k, arrival_s, msg))
+    pairs = np.array([(k, a, m.time_boot_ms * 1e-3) for k, (a, m) in enumerate(tf.frames)
+                      if hasattr(m, "time_boot_ms")], dtype=float).reshape(-1, 3)
+    to_boot = ArrivalToBoot(pairs[:, 0], pairs[:, 1], pairs[:, 2], str(path))
     messages = {}
     for name, items in by_type.items():
-        msgs = [m for _, m in items]
-        mapped = to_boot(np.array([a for a, _ in items]))
+        msgs = [m for _, _, m in items]
+        mapped = to_boot(np.array([k for k, _, _ in items], dtype=float),
+                         np.array([a for _, a, _ in items]))
         fields = msgs[0].get_fieldnames()
         if "time_boot_ms" in fields:
             t = np.array([m.time_boot_ms for m in msgs], dtype=float) * 1e-3
@@ -40,7 +40,7 @@ def read_telemetry(path: Path, data: bytes, sysid: int | None = None) -> RawLog:
             t = mapped
         messages[name] = numeric_series(
             t, [[(f, getattr(m, f)) for f in fields] for m in msgs])
-    params = {m.param_id: float(m.param_value) for _, m in by_type.get("PARAM_VALUE", [])}
-    texts = [m.text for _, m in by_type.get("STATUSTEXT", [])]
+    params = {m.param_id: float(m.param_value) for _, _, m in by_type.get("PARAM_VALUE", [])}
+    texts = [m.text for _, _, m in by_type.get("STATUSTEXT", [])]
     return RawLog("tlog", tf.vehicle, messages, params, texts, tf.sources, tf.skipped,
                   tf.skipped_bytes)
