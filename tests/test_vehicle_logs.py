@@ -321,7 +321,7 @@ def test_autopilot_clock(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     boot = 4200.0 + 0.1 * np.arange(2000)              # crosses 2^32 us = 4294.967 s
     latency = 0.001 + rng.exponential(0.01, size=boot.size)
-    arrival = 1000.0 + boot * (1.0 + 1e-4) + latency - 30.0 * (np.arange(boot.size) >= 1000)
+    arrival = 1000.0 + boot * (1.0 + 1e-4) + latency - 30.0 * (np.arange(boot.size) >= 1043)
     stamp_error = np.zeros(boot.size)
     stamp_error[rng.choice(boot.size, size=5, replace=False)] = [3e5, -3e5, 3e5, -3e5, -3e5]
     records = [(arrival[0], (1, 1), _heartbeat(mav.MAV_TYPE_SUBMARINE))]
