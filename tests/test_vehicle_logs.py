@@ -122,7 +122,7 @@ def json_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_info_firmware_frame_motors(name: str, json_dir: Path) -> None:
     info = _info(_path(name), json_dir)
     firmware, frame, motors = EXPECTED[name]
-    assert info["firmware"].startswith(firmware)
+    assert info["firmware"].startswith(firmware) and info["vehicle_type"] == "SUBMARINE"
     assert (info["frame"], info["motors"]) == (frame, motors)
     assert info["motor_channels"] == list(range(1, motors + 1))   # SERVO1..n_FUNCTION 33..
     # the depth sensor is BARO_PRIMARY = 1, the external Bar30, with its logged pressure

@@ -1,6 +1,7 @@
 """``wievle log info``: what a log holds, as a dict (the ``--json`` file) and as text.
 
-JSON keys: ``file``, ``format``, ``vehicle`` ({system, component} or null), ``firmware``,
+JSON keys: ``file``, ``format``, ``vehicle`` ({system, component} or null),
+``vehicle_type``, ``firmware``,
 ``frame``, ``motors`` (count), ``motor_channels`` (output channel of motor 1..n),
 ``duration_s``, ``start_s`` / ``end_s`` (autopilot time), ``messages``
 ({TYPE: {count, rate_hz}}, median rate on the autopilot clock), ``sources``
@@ -44,6 +45,9 @@ def summary(log: VehicleLog) -> dict[str, Any]:
         "format": log.format,
         "vehicle": None if log.vehicle is None else
         {"system": log.vehicle[0], "component": log.vehicle[1]},
+        # a tlog's vehicle is chosen by its SUBMARINE heartbeat; a DataFlash log is ArduSub's
+        "vehicle_type": "SUBMARINE" if log.format == "tlog"
+        or log.firmware.startswith("ArduSub") else "unknown",
         "firmware": log.firmware,
         "frame": log.frame,
         "motors": log.motors,
@@ -83,7 +87,8 @@ def render(info: dict[str, Any]) -> str:
     who = f"system {v['system']} component {v['component']}" if v else "the autopilot"
     lines = [
         f"{info['file']}: {info['format']}, {info['firmware']}, frame {info['frame']}, "
-        f"{info['motors']} motors (channels {info['motor_channels']}), vehicle {who}",
+        f"{info['motors']} motors (channels {info['motor_channels']}), vehicle {who} "
+        f"({info['vehicle_type']})",
         f"duration {info['duration_s']:.1f} s (autopilot time {info['start_s']:.1f} .. "
         f"{info['end_s']:.1f} s)",
         f"depth from {info['depth_sensor']}: ground pressure {info['ground_pressure_pa']:.0f} Pa"
