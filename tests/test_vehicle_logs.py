@@ -193,6 +193,17 @@ def test_depth_411_agrees_with_ardusub() -> None:
     assert np.median(np.abs(depth["z"][inside] - est)) < 0.1
 
 
+def test_depth_is_ardusubs_own() -> None:
+    """The DataFlash log records ArduSub's own depth of the depth sensor (BARO[1].Alt, the
+    negative depth AP_Baro computes from the ground pressure it holds): the depth from
+    the logged pressure and BARO2_GND_PRESS agrees within 5 mm (the ground pressure in use
+    may differ from the saved parameter by a few tens of Pa while disarmed)."""
+    log = _log(BIN)
+    baro = log.messages["BARO[1]"]
+    assert np.array_equal(log.channels.depth.t, baro.t)
+    assert np.max(np.abs(log.channels.depth["z"] + baro["Alt"])) < 0.005
+
+
 def _one_error_line(code: int, err: str, path: Path) -> None:
     lines = err.strip().splitlines()
     errors = [ln for ln in lines if not ln.startswith("wievle: warning:")]

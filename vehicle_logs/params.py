@@ -32,8 +32,9 @@ FRAMES = {0: "BLUEROV1", 1: "VECTORED", 2: "VECTORED_6DOF", 3: "VECTORED_6DOF_90
           4: "SIMPLEROV_3", 5: "SIMPLEROV_4", 6: "SIMPLEROV_5", 7: "CUSTOM"}
 MOTOR_FUNCTIONS = range(33, 41)  # SERVOn_FUNCTION Motor1..Motor8
 ASSUMED_GROUND_PRESSURE_PA = 101325.0  # ASSUMED where the log has none: standard atmosphere
-GRAVITY_M_S2 = 9.80665  # ArduPilot's GRAVITY_MSS, what AP_Baro converts pressure with
-WATER_KG_M3 = 1000.0    # density of specific gravity 1 (AP_Baro's water depth)
+# AP_Baro's depth of a water-pressure sensor (libraries/AP_Baro/AP_Baro.cpp, update()):
+# (ground_pressure - pressure) / 9800 / specific_gravity, "9800 Pascal/m depth in water".
+WATER_PA_PER_M = 9800.0
 
 
 @dataclass(frozen=True)
@@ -105,9 +106,10 @@ class LoggedParams:
 
     def depth_m(self, pressure_pa: np.ndarray) -> np.ndarray:
         """Depth [m] below the surface from the depth sensor's absolute pressure [Pa]:
-        (p - p_ground) / (rho g), rho = 1000 kg/m^3 x specific gravity, as AP_Baro does."""
+        (p - p_ground) / (9800 Pa/m x specific gravity), ArduSub's own conversion
+        (:data:`WATER_PA_PER_M`), so the depth is the one the autopilot works with."""
         return (pressure_pa - self.ground_pressure_pa) / (
-            WATER_KG_M3 * self.specific_gravity * GRAVITY_M_S2)
+            WATER_PA_PER_M * self.specific_gravity)
 
     def warnings(self) -> list[str]:
         """One line per value the log lacks and a default stands in for."""
