@@ -38,7 +38,7 @@ TLOG_411 = "ardusub-4.1.1-small.tlog"
 TLOG_2023 = "ardusub-4.1.0-2023-04-18.tlog"
 BIN = "ardusub-4.1.0-small.BIN"
 EXPECTED = {  # the logs' README and their own STATUSTEXT / parameters
-    TLOG_411: ("ArduSub V4.1.1", "VECTORED_6DOF", 8),
+    TLOG_411: ("ArduSub V4.1.1 BETA5", "VECTORED_6DOF", 8),
     TLOG_2023: ("ArduSub V4.1.0", "VECTORED_6DOF", 8),
     BIN: ("ArduSub V4.1.0", "VECTORED", 6),
 }
@@ -122,7 +122,7 @@ def json_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_info_firmware_frame_motors(name: str, json_dir: Path) -> None:
     info = _info(_path(name), json_dir)
     firmware, frame, motors = EXPECTED[name]
-    assert info["firmware"].startswith(firmware) and info["vehicle_type"] == "SUBMARINE"
+    assert info["firmware"] == firmware and info["vehicle_type"] == "SUBMARINE"
     assert (info["frame"], info["motors"]) == (frame, motors)
     assert info["motor_channels"] == list(range(1, motors + 1))   # SERVO1..n_FUNCTION 33..
     # the depth sensor is BARO_PRIMARY = 1, the external Bar30, with its logged pressure
