@@ -51,6 +51,7 @@ from wievle_ocp.models.validation import InputError
 from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.estimator import thrust_rate
 from wievle_ocp.executor import CaseFailure, run_cases
+from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
 
@@ -484,5 +485,5 @@ def command(args: argparse.Namespace) -> int:
     print(f"bench reliability ({args.runs} short random scenarios):")
     print(summary(report))
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps(report, indent=2) + "\n")
+        atomic_write_text(Path(args.json), json.dumps(with_version(report), indent=2) + "\n")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +68,7 @@ def test_best_candidate_beats_the_shipped_gains(tuned: Path) -> None:
     assert v["candidate_cost"] < (1 - IMPROVES_BY) * v["shipped_cost"]
     assert v["kept"] == "tuned" and v["tuned_cost"] == v["candidate_cost"]
     assert rep["tuned_values"] == rep["history"][t["best"]]["values"]
+    assert rep["version"]["wievle-ocp"] == version("wievle-ocp")
     assert v["improvement_pct"] == pytest.approx(
         100 * (v["shipped_cost"] - v["tuned_cost"]) / v["shipped_cost"])
     assert f"{v['improvement_pct']:.3g} % lower" in (tuned / "report.md").read_text()

@@ -57,6 +57,7 @@ from wievle_ocp.tuning.space import (  # noqa: E402
 )
 
 from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
+from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario_draws import base_raw, draw_family  # noqa: E402
 
 Scenarios = list[tuple[str, str]]     # (label, scenario tables as JSON)
@@ -286,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(stage / space.file_name,
                           space.text(np.asarray(chosen["vector"]), header))
         check_file(space, stage / space.file_name)
-        atomic_write_text(stage / "report.json", json.dumps(rep, indent=2) + "\n")
+        atomic_write_text(stage / "report.json", json.dumps(with_version(rep), indent=2) + "\n")
         atomic_write_text(stage / "report.md", report_md(rep))
         plot_history(stage / "history.png", history, shipped["cost"])
     print(f"tuning set ({len(tuning)} scenarios, {len(history)} candidates): shipped "
