@@ -305,21 +305,17 @@ def check_prefix(prefix: str) -> str:
 
 
 def with_prefix(text: str, prefix: str) -> str:
-    """The step's text with its public names under ``prefix``: ``wievle_ctrl...`` becomes
-    ``<prefix>_ctrl...`` and ``WIEVLE_...`` ``<PREFIX>_...`` (the header's guard too)."""
+    """The step's text (or a file name of ``controllers/native``) with its public names
+    under ``prefix``: ``wievle_ctrl...`` becomes ``<prefix>_ctrl...`` and ``WIEVLE_...``
+    ``<PREFIX>_...`` (the header's guard too)."""
     text = re.sub(r"\b" + DEFAULT_PREFIX + "_ctrl", prefix + "_ctrl", text)
     return re.sub(r"\b" + DEFAULT_PREFIX.upper() + "_", prefix.upper() + "_", text)
-
-
-def step_file_name(name: str, prefix: str) -> str:
-    """The name of a file of ``controllers/native`` in a build with ``prefix``."""
-    return with_prefix(name, prefix)
 
 
 def _glue_files(osqp_step: bool, prefix: str) -> dict[str, str]:
     folder = resources.files("wievle_ocp.controllers") / "native"
     names = STEP_COMMON + (STEP_OSQP if osqp_step else STEP_DAQP)
-    return {step_file_name(name, prefix): with_prefix((folder / name).read_text(), prefix)
+    return {with_prefix(name, prefix): with_prefix((folder / name).read_text(), prefix)
             for name in names}
 
 
@@ -540,7 +536,7 @@ def build_library(problem: NativeProblem, test_hooks: bool = False) -> Path:
 def step_sources(folder: Path, prefix: str = DEFAULT_PREFIX) -> list[Path]:
     """The step's own C files (hand-written and the constants) in a folder written by
     :func:`write_sources` with ``prefix``."""
-    names = [step_file_name(name, prefix) for name in STEP_COMMON + STEP_OSQP + STEP_DAQP]
+    names = [with_prefix(name, prefix) for name in STEP_COMMON + STEP_OSQP + STEP_DAQP]
     return [folder / name for name in [*names, "wv_data.c"]
             if name.endswith(".c") and (folder / name).is_file()]
 
@@ -550,8 +546,7 @@ def compile_jobs(folder: Path, step_flags: tuple[str, ...] = (), prefix: str = D
     """(source, headers it includes, flags) of every C file of a folder written by
     :func:`write_sources` with ``prefix`` (the Makefile of ``wievle export`` compiles the
     same); ``step_flags`` are added to the step's own files."""
-    own_headers = sorted(folder.glob("wv*.h")) + [folder / step_file_name("wievle_ctrl.h",
-                                                                           prefix)]
+    own_headers = sorted(folder.glob("wv*.h")) + [folder / with_prefix("wievle_ctrl.h", prefix)]
     osqp_dir, daqp_dir = folder / "osqp", folder / "daqp"
     if osqp_dir.is_dir():
         solver_headers = sorted((osqp_dir / "inc").rglob("*.h")) + [

@@ -6,6 +6,7 @@ is the same problem's library without them, fed the same calls.
 
 from __future__ import annotations
 
+import ctypes
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,7 @@ def test_a_refused_matrix_update_is_sent_again(controller, scenario):
     other heading of the earlier run gave DAQP other rows."""
     problem = build_controller(ExportRequest(controller, scenario=scenario)).problem
     hooked, plain = NativeStep(problem, test_hooks=True), NativeStep(problem)
+    assert not hasattr(ctypes.CDLL(str(plain.library)), "wievle_ctrl_test_fail_next_update")
     start, earlier = _at(0.5, 0.2, 0.1), _at(-1.0, 0.6, 1.0)
     for step in (hooked, plain):
         _run(step, earlier, 3)   # the solver now holds matrices of another state

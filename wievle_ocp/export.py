@@ -41,7 +41,6 @@ from wievle_ocp.controllers.native import (
     NativeProblem,
     cache_key,
     check_prefix,
-    step_file_name,
     step_sources,
     with_prefix,
     write_sources,
@@ -126,11 +125,11 @@ def export(request: ExportRequest, out: Path) -> HorizonController:
     problem = ctrl.problem
     with atomic_directory(out) as staging:
         write_sources(problem, staging, prefix)
-        header = (staging / step_file_name("wievle_ctrl.h", prefix)).read_text()
+        header = (staging / with_prefix("wievle_ctrl.h", prefix)).read_text()
         (staging / "exports.txt").write_text("\n".join(public_symbols(header, prefix)) + "\n")
         (staging / f"{prefix}_ctrl_example.c").write_text(with_prefix(EXAMPLE_C, prefix))
         build = _Build(prefix, problem.qp is not None,
-                       [path.name for path in step_sources(staging, prefix)])
+                       tuple(path.name for path in step_sources(staging, prefix)))
         (staging / "Makefile").write_text(build.makefile())
         (staging / "CMakeLists.txt").write_text(build.cmake())
         (staging / "README.md").write_text(_readme(ctrl, request, problem, prefix))
@@ -166,7 +165,7 @@ class _Build:
 
     prefix: str
     osqp: bool
-    step: list[str]        # the step's own C files
+    step: tuple[str, ...]   # the step's own C files
 
     @property
     def includes(self) -> list[str]:
@@ -180,6 +179,13 @@ class _Build:
     @property
     def qp_quiet(self) -> tuple[str, ...]:
         return OSQP_QUIET if self.osqp else ()
+
+    @property
+    def qp_warnings(self) -> str:
+        """What :attr:`qp_quiet` switches off, for the build files' comments."""
+        return ("OSQP's: unused parameters\n# (error.c), unused functions (csc_utils.c, kkt.c), "
+                "empty bodies (error.c), && within ||\n# (auxil.c), missing field "
+                "initialisers (osqp/wv_workspace.c);" if self.osqp else "DAQP's: none;")
 
     def makefile(self) -> str:
         p = self.prefix
@@ -195,7 +201,8 @@ CFLAGS ?= {" ".join(CFLAGS)}
 MODEL_CFLAGS ?= {" ".join(MODEL_CFLAGS)}
 WARNINGS = {" ".join(WARNINGS)}
 # The vendored and generated sources' own warnings at $(WARNINGS), off for those files
-# only (the list: controllers/native.py of wievle-ocp, module docstring).
+# only, so that what the compiler prints is news: {self.qp_warnings}
+# CasADi's wv_model.c: unused parameters (iw, w, mem of every function).
 QP_QUIET = {" ".join(self.qp_quiet)}
 MODEL_QUIET = {" ".join(MODEL_QUIET)}
 # More flags for the step's own files, e.g. STEP_FLAGS="-pedantic -Werror".
@@ -254,7 +261,8 @@ find_package(Threads REQUIRED)
 set(WV_CFLAGS {" ".join(CFLAGS)})
 set(WV_MODEL_CFLAGS {" ".join(MODEL_CFLAGS)})
 set(WV_WARNINGS {" ".join(WARNINGS)})
-# the vendored and generated sources' own warnings, off for those files only
+# the vendored and generated sources' own warnings, off for those files only: {self.qp_warnings}
+# CasADi's wv_model.c: unused parameters (iw, w, mem of every function).
 set(WV_QP_QUIET {" ".join(self.qp_quiet)})
 set(WV_MODEL_QUIET {" ".join(MODEL_QUIET)})
 set(WV_STEP_FLAGS "" CACHE STRING "more flags for the step's own files (-pedantic -Werror)")
@@ -328,11 +336,14 @@ x health, depth >= {s['depth_min_m']:g} m (soft), {walls}, disturbance observer 
     make            # lib{p}_ctrl.a and {p}_ctrl_example; CC=... to cross-compile
     cmake -S . -B build && cmake --build build      # the same with CMake
 
-Needs a C99 compiler with POSIX threads, `make` (or CMake 3.13) and GNU binutils' `ld` and
-`objcopy` (`LD=...`, `OBJCOPY=...` for a cross toolchain's); nothing else (the QP solver is
-in {solver}). Every compile has `{" ".join(WARNINGS)}`; the vendored
-and generated sources' own warnings are off for those files only (`QP_QUIET`,
-`MODEL_QUIET`), so what the compiler prints is news.
+Needs a C99 compiler with POSIX threads, `make` (or CMake 3.13), an `ld` that links
+relocatably (`ld -r`) and `objcopy` (GNU binutils or LLVM's; `LD=...`, `OBJCOPY=...` for a
+cross toolchain's); nothing else (the QP solver is in {solver}).
+
+Every compile has `{" ".join(WARNINGS)}`; the vendored and generated
+sources' own warnings are off for those files only (`QP_QUIET`, `MODEL_QUIET`: the
+Makefile lists them), so what the compiler prints is news. `make STEP_FLAGS="-pedantic
+-Werror"` (CMake: `-DWV_STEP_FLAGS=...`) adds flags to the step's own files.
 {threads_note}
 ## API (`{p}_ctrl.h`)
 
