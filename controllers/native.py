@@ -628,6 +628,8 @@ class NativeStep:
         lib.wievle_ctrl_disturbance.argtypes = [ctypes.c_void_p, _D]
         if test_hooks:
             lib.wievle_ctrl_test_fail_next_update.argtypes = [ctypes.c_void_p]
+            if problem.qp is not None:
+                lib.wievle_ctrl_test_threads_fail.argtypes = [ctypes.c_int]
         self.horizon = int(lib.wievle_ctrl_horizon())
         handle = lib.wievle_ctrl_new()
         if not handle:
@@ -703,3 +705,9 @@ class NativeStep:
         """Test hook: OSQP's next update of the matrix values fails (a library built with
         ``test_hooks``; the nonlinear MPCs' OSQP step only)."""
         self._lib.wievle_ctrl_test_fail_next_update(self._handle)
+
+    def fail_thread_starts(self, fail: bool) -> None:
+        """Test hook: the stage threads of the controllers made next from this library
+        (``NativeStep`` of the same problem with ``test_hooks``) fail to start, as
+        ``pthread_create`` can (the nonlinear MPCs' step only)."""
+        self._lib.wievle_ctrl_test_threads_fail(int(fail))

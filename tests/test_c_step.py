@@ -7,6 +7,8 @@ is the same problem's library without them, fed the same calls.
 from __future__ import annotations
 
 import ctypes
+import gc
+import os
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +95,41 @@ def test_two_controllers_of_one_problem_share_nothing(controller):
         for i, (step, x0) in enumerate(zip((first, second), starts, strict=True)):
             together[i].append(step.step(0.1 * k, x0, AHEAD, False)[1])
     np.testing.assert_array_equal(np.array(together), np.array(alone))
+
+
+
+def _threads() -> int:
+    """Threads of this process (Linux)."""
+    return len(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux's /proc")
+def test_stage_threads_that_cannot_start_leave_their_stages_to_the_step():
+    """The 6-DOF MPC's step shares the shooting map's stages with a thread its controller
+    starts. When the thread cannot start (pthread_create failing, here by the hook), the
+    controller is still made and its step evaluates those stages itself: the same thrusts
+    as a controller with its thread (a start assumed to have succeeded would leave the step
+    waiting for a thread that never runs)."""
+    problem = build_controller(ExportRequest("nmpc-6dof-rt", scenario="pose-fig35")).problem
+    assert problem.defines["WV_STAGE_THREADS_DEFAULT"] == 2
+    gc.collect()
+    gc.disable()   # no other controller's threads end while they are counted
+    try:
+        before = _threads()
+        threaded = NativeStep(problem, test_hooks=True)
+        assert _threads() == before + 1
+        threaded.fail_thread_starts(True)
+        alone = NativeStep(problem, test_hooks=True)
+        threaded.fail_thread_starts(False)
+        assert _threads() == before + 1
+    finally:
+        gc.enable()
+    x0 = _at(0.5, 0.2, 0.1)
+    thrusts = []
+    for step in (threaded, alone):
+        step.reset(x0)
+        thrusts.append([step.step(0.1 * k, x0, AHEAD, False)[1] for k in range(5)])
+    np.testing.assert_array_equal(thrusts[0], thrusts[1])
 
 
 def test_the_compilers_warnings_are_shown_and_an_undeclared_call_is_an_error(tmp_path):

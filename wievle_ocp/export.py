@@ -504,7 +504,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "scenario's, else physical)")
     p.add_argument("--scenario", help="built-in scenario name or TOML: preset, [constraints] "
                    "and [controller] tuning")
-    p.add_argument("--prefix", help="C identifier the public names start with (NAME_ctrl_new, "
+    p.add_argument("--prefix", metavar="NAME",
+                   help="C identifier the public names start with (NAME_ctrl_new, "
                    "NAME_CTRL_SOLVED, libNAME_ctrl.a; default: the controller's name with _ "
                    "for -)")
     p.add_argument("--out", required=True, help="output folder")

@@ -16,6 +16,12 @@
 
 #define U0 (WV_N * WV_NX)
 
+#ifdef WV_TEST_HOOKS
+/* Test builds only: the stage threads of the controllers made next fail to start. */
+static int test_threads_fail = 0;
+void wievle_ctrl_test_threads_fail(int fail) { test_threads_fail = fail; }
+#endif
+
 typedef struct {
   casadi_work *m;
   int jac, k0, k1;
@@ -93,6 +99,9 @@ static void worker_start(struct stage_worker *w) {
   if (!fork_counted) return;
   w->has_lock = pthread_mutex_init(&w->lock, NULL) == 0;
   w->has_wake = w->has_lock && pthread_cond_init(&w->wake, NULL) == 0;
+#ifdef WV_TEST_HOOKS
+  if (test_threads_fail) return;   /* as pthread_create failing (EAGAIN) */
+#endif
   w->started = w->has_wake && pthread_create(&w->thread, NULL, worker_main, w) == 0;
 }
 

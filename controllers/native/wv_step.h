@@ -93,6 +93,9 @@ void wv_work_free(casadi_work *m);
 /* Test hook: the solver's next update of its matrices is refused, as data the solver
    cannot use would be. */
 void wievle_ctrl_test_fail_next_update(wievle_ctrl *c);
+/* Test hook (nonlinear MPC): fail != 0 makes the stage threads of the controllers made
+   next fail to start, as pthread_create can. */
+void wievle_ctrl_test_threads_fail(int fail);
 #endif
 
 /* ---- small helpers ---- */
