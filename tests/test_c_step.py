@@ -9,6 +9,8 @@ from __future__ import annotations
 import ctypes
 import gc
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ from wievle_ocp.controllers.native import (
     WARNINGS,
     CompilerWarning,
     NativeBuildError,
+    NativeProblem,
     NativeStep,
     compiler,
     run_compiler,
@@ -96,6 +99,37 @@ def test_two_controllers_of_one_problem_share_nothing(controller):
             together[i].append(step.step(0.1 * k, x0, AHEAD, False)[1])
     np.testing.assert_array_equal(np.array(together), np.array(alone))
 
+
+
+
+@pytest.mark.parametrize("controller", ["nmpc", "mpc-linear"])
+def test_two_controllers_step_at_once_in_two_threads(controller):
+    """Two controllers of one problem, each stepped by its own thread at the same time
+    (ctypes lets go of the GIL in the call): each gives what it gives alone. Every buffer
+    of a step is its controller's; a buffer shared between them, as the step's static
+    scratch arrays once were, would be written by both at once (nmpc: a full SQP, some
+    milliseconds a step, so the two steps overlap)."""
+    problem = build_controller(ExportRequest(controller, scenario="mpc-corridor")).problem
+    starts = (_at(0.5, 0.2, 0.1), _at(-1.0, 0.6, 1.0))
+    steps = [NativeStep(problem) for _ in starts]
+    barrier = threading.Barrier(len(steps))
+
+    def run(i: int) -> list[np.ndarray]:
+        steps[i].reset(starts[i])
+        barrier.wait()
+        return [steps[i].step(0.1 * k, starts[i], AHEAD, False)[1] for k in range(12)]
+
+    alone = [run_alone(problem, x0) for x0 in starts]
+    with ThreadPoolExecutor(max_workers=len(steps)) as pool:
+        together = list(pool.map(run, range(len(steps))))
+    np.testing.assert_array_equal(np.array(together), np.array(alone))
+
+
+def run_alone(problem: NativeProblem, x0: np.ndarray) -> list[np.ndarray]:
+    """The thrusts of 12 steps from x0 of a new controller of the problem, alone."""
+    step = NativeStep(problem)
+    step.reset(x0)
+    return [step.step(0.1 * k, x0, AHEAD, False)[1] for k in range(12)]
 
 
 def _threads() -> int:
