@@ -56,8 +56,9 @@ class Recorder:
 def build(request: ExportRequest, folder: Path, full: bool, *make_args: str) -> Path:
     """Export and ``make`` (with ``make_args``). Unless ``full``, the objects the Python
     controller's library was linked from (the same text, flags and compiler:
-    controllers/native.py) are put where make expects them, so make compiles the example
-    program and links."""
+    controllers/native.py) are put where make expects them, so make compiles only the
+    step's own files (their public names are under the export's prefix, not the Python
+    build's) and the example program, and links."""
     export(request, folder)
     prefix = request.c_prefix()
     if not full:
