@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import inspect
 import os
 import re
 import shutil
@@ -341,7 +342,8 @@ def source_files(problem: NativeProblem, prefix: str = DEFAULT_PREFIX) -> dict[s
 
 
 def write_osqp(problem: NativeProblem, folder: Path) -> None:
-    """OSQP's embedded code (mode 2) for the problem's QP into ``folder``."""
+    """OSQP's embedded code (mode 2) for the problem's QP into ``folder``, its workspace as
+    memory per controller (:func:`instance_workspace`)."""
     qp = problem.qp
     solver = osqp.OSQP()
     solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **qp.settings())
@@ -471,8 +473,8 @@ def cache_key(problem: NativeProblem) -> str:
     h = hashlib.sha256()
     for name, text in sorted(source_files(problem).items()):
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    if problem.qp is not None:
-        h.update(problem.qp.digest())
+    if problem.qp is not None:   # OSQP's code: its problem, version and the workspace's form
+        h.update(problem.qp.digest() + inspect.getsource(instance_workspace).encode())
     else:
         for name, text in daqp_files().items():
             h.update(name.encode() + b"\0" + text.encode() + b"\0")
