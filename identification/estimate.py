@@ -4,9 +4,12 @@ Problem (weighted output-error least squares, direct multiple shooting, Bock & P
 1984): each log segment (:func:`wievle_ocp.identification.logs.segments`) is cut into shooting
 intervals of ``steps_per_interval`` log samples; the state at the start of every interval
 is a decision variable s_j, and inside an interval the model
-(:func:`wievle_ocp.identification.model.state_derivative`) is integrated by one RK4 step per log
-sample with the logged thrust target held over the sample (zero-order hold, as the harness
-and an autopilot apply it). With theta the fitted parameters (scaled by their preset
+(:func:`wievle_ocp.identification.model.state_derivative`) is integrated over each log sample
+by RK4 steps of at most :data:`~wievle_ocp.identification.model.MAX_STEP_S`
+(:func:`~wievle_ocp.identification.model.sample_step_function`; one step at 100 Hz, 50 at
+2 Hz), so that the integration is stable and accurate whatever the log's rate, with the
+logged thrust target held over the sample (zero-order hold, as the harness and an
+autopilot apply it). With theta the fitted parameters (scaled by their preset
 magnitude)::
 
     min  1/2 sum_k (y_k - C s(t_k))^T W (y_k - C s(t_k)) + 1/2 |(theta - theta_0) / sigma_p|^2
@@ -40,18 +43,25 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from wievle_ocp.identification.flight_log import CHANNELS, FlightLog
-from wievle_ocp.identification.logs import segments
+from wievle_ocp.identification.logs import SURFACE_MARGIN_M, segments
 from wievle_ocp.identification.model import (
     N_STATE,
     FitParameter,
     SymbolicVehicle,
-    rk4_step_function,
+    sample_step_function,
+    substeps,
 )
 from wievle_ocp.models.output_layer import thrust_curve
 from wievle_ocp.models.params import VehicleParams
+from wievle_ocp.models.validation import InputError
 
 N_Y = len(CHANNELS)
 Z95 = 1.959963984540054
+
+
+class IdentificationError(InputError):
+    """Logs the estimation cannot use (no usable segment), or a model that diverges on
+    them; the message says which and why."""
 
 
 @dataclass(frozen=True)
@@ -196,15 +206,16 @@ def _guess(log: FlightLog, target: np.ndarray, k: int) -> np.ndarray:
     return np.r_[y, target[max(k - 1, 0)]]
 
 
-def _interval_function(rk4: ca.Function, M: int, n_theta: int) -> ca.Function:
+def _interval_function(step: ca.Function, M: int, n_theta: int) -> ca.Function:
     """Phi(s0, U, H, theta) -> states at the M + 1 instants of one interval (14, M + 1)."""
-    s0 = ca.SX.sym("s0", N_STATE)
-    U = ca.SX.sym("U", 4, M)
-    H = ca.SX.sym("H", 1, M)
-    theta = ca.SX.sym("theta", n_theta)
+    sym = ca.SX if step.name() == "rk4" else ca.MX   # MX: a sub-stepped sample
+    s0 = sym.sym("s0", N_STATE)
+    U = sym.sym("U", 4, M)
+    H = sym.sym("H", 1, M)
+    theta = sym.sym("theta", n_theta)
     cols = [s0]
     for m in range(M):
-        cols.append(rk4(cols[-1], U[:, m], H[0, m], theta))
+        cols.append(step(cols[-1], U[:, m], H[0, m], theta))
     return ca.Function("Phi", [s0, U, H, theta], [ca.horzcat(*cols)])
 
 
@@ -230,13 +241,14 @@ def identify(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePara
 
     Raises
     ------
-    ValueError
-        No usable segment in the logs.
+    IdentificationError
+        No usable segment in the logs, or the model's states are not finite at the
+        estimate (a diverging trajectory).
     """
     M = settings.steps_per_interval
     n_p = len(fit)
-    phi = _shooting(params, fit, M)
     intervals, seg_nodes, last, guess = _assemble(logs, noise, params, M)
+    phi = _shooting(params, fit, M, intervals)
     n_int, n_nodes = len(intervals), len(guess)
     scale = np.array([p.scale for p in fit])
     th0 = np.array([p.initial for p in fit]) / scale
@@ -284,11 +296,14 @@ def identify(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePara
                     status)
 
 
-def _shooting(params: VehicleParams, fit: tuple[FitParameter, ...], M: int) -> ca.Function:
-    """The interval map Phi of M RK4 steps with the fitted parameters as its last input."""
+def _shooting(params: VehicleParams, fit: tuple[FitParameter, ...], M: int,
+              intervals: list[_Interval]) -> ca.Function:
+    """The interval map Phi of M log samples with the fitted parameters as its last input,
+    each sample sub-stepped for the longest sample interval of ``intervals``."""
     theta = ca.SX.sym("theta", len(fit))
-    rk4 = rk4_step_function(SymbolicVehicle(params, fit, theta), len(fit), theta)
-    return _interval_function(rk4, M, len(fit))
+    n_sub = substeps(max(float(iv.h.max()) for iv in intervals))
+    step = sample_step_function(SymbolicVehicle(params, fit, theta), len(fit), theta, n_sub)
+    return _interval_function(step, M, len(fit))
 
 
 def _assemble(logs: list[FlightLog], noise: list[np.ndarray], params: VehicleParams,
@@ -298,7 +313,7 @@ def _assemble(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePar
 
     Raises
     ------
-    ValueError
+    IdentificationError
         No usable segment in the logs.
     """
     intervals, seg_nodes, last, guess = [], [], [], []
@@ -309,7 +324,9 @@ def _assemble(logs: list[FlightLog], noise: list[np.ndarray], params: VehiclePar
         last += la
         guess += gu
     if not intervals:
-        raise ValueError("logs: no usable segment (too short, or all at the surface)")
+        raise IdentificationError(
+            f"{', '.join(log.source for log in logs)}: no usable segment: every piece is "
+            f"shorter than 10 samples or within {SURFACE_MARGIN_M} m of breaking the surface")
     return intervals, seg_nodes, last, guess
 
 
@@ -329,12 +346,12 @@ def expected_information(logs: list[FlightLog], noise: list[np.ndarray],
 
     Raises
     ------
-    ValueError
-        No usable segment in the logs.
+    IdentificationError
+        No usable segment in the logs, or the model diverges on them.
     """
     M = settings.steps_per_interval
     intervals, seg_nodes, last, guess = _assemble(logs, noise, params, M)
-    return _information(_shooting(params, fit, M), intervals, seg_nodes, last,
+    return _information(_shooting(params, fit, M, intervals), intervals, seg_nodes, last,
                         np.column_stack(guess), np.array([p.initial for p in fit]), len(fit))
 
 
@@ -355,28 +372,59 @@ def _information(phi: ca.Function, intervals: list[_Interval],
     # horizontally concatenated (rows, n_int * cols) blocks -> (rows, n_int, cols)
     A = np.asarray(A).reshape(N_STATE * (M + 1), n_int, N_STATE)
     B = np.asarray(B).reshape(N_STATE * (M + 1), n_int, n_p)
+    _require_finite(A, B, X, value, intervals)
     by_node = {iv.node: j for j, iv in enumerate(intervals)}
     last_by_node = {n: wt for n, _, wt in last}
-    n_x = N_STATE
     info = np.zeros((n_p, n_p))
-    for first, end in seg_nodes:
-        F = np.zeros((n_x + n_p, n_x + n_p))
-        S = np.hstack([np.eye(n_x), np.zeros((n_x, n_p))])
-        for node in range(first, end):
-            j = by_node[node]
-            a = A[:, j, :].reshape(M + 1, n_x, n_x)     # rows: instant m, state i
-            b = B[:, j, :].reshape(M + 1, n_x, n_p)
-            Sm = np.einsum("mik,kl->mil", a, S)
-            Sm[:, :, n_x:] += b
-            wt = intervals[j].w.T                        # (M, 10)
-            Sy = Sm[:M, :N_Y, :]
-            F += np.einsum("mil,mi,mik->lk", Sy, wt, Sy)
-            S = Sm[M]
-        wt = last_by_node[end]
-        F += S[:N_Y].T @ (wt[:, None] * S[:N_Y])
-        Fxx, Fxt, Ftt = F[:n_x, :n_x], F[:n_x, n_x:], F[n_x:, n_x:]
-        info += Ftt - Fxt.T @ np.linalg.pinv(Fxx, rcond=1e-13) @ Fxt
+    # the sensitivities were checked finite; their products along a segment of many
+    # intervals can still overflow (a near-unstable trajectory): checked per segment
+    with np.errstate(over="ignore", invalid="ignore"):
+        for first, end in seg_nodes:
+            info += _segment_information(A, B, intervals, by_node, last_by_node, first, end,
+                                         M, n_p)
     return 0.5 * (info + info.T)
+
+
+def _require_finite(A: np.ndarray, B: np.ndarray, X: np.ndarray, value: np.ndarray,
+                    intervals: list[_Interval]) -> None:
+    """Raise a clear error where the model's states or sensitivities are not finite."""
+    if np.all(np.isfinite(X)) and np.all(np.isfinite(A)) and np.all(np.isfinite(B)):
+        return
+    bad = [j for j in range(len(intervals))
+           if not (np.all(np.isfinite(A[:, j])) and np.all(np.isfinite(B[:, j])))]
+    where = f"shooting interval {bad[0]} of {len(intervals)}" if bad else "a shooting node"
+    raise IdentificationError(
+        f"identification: the model diverges at the parameters {np.round(value, 6).tolist()}"
+        f" (non-finite states or sensitivities from {where}): the trajectory leaves any "
+        "physical range; check the preset, the fitted parameters' bounds and the log")
+
+
+def _segment_information(A: np.ndarray, B: np.ndarray, intervals: list[_Interval],
+                         by_node: dict[int, int], last_by_node: dict[int, np.ndarray],
+                         first: int, end: int, M: int, n_p: int) -> np.ndarray:
+    """Fisher information of theta from one segment, its initial state eliminated."""
+    n_x = N_STATE
+    F = np.zeros((n_x + n_p, n_x + n_p))
+    S = np.hstack([np.eye(n_x), np.zeros((n_x, n_p))])
+    for node in range(first, end):
+        j = by_node[node]
+        a = A[:, j, :].reshape(M + 1, n_x, n_x)     # rows: instant m, state i
+        b = B[:, j, :].reshape(M + 1, n_x, n_p)
+        Sm = np.einsum("mik,kl->mil", a, S)
+        Sm[:, :, n_x:] += b
+        wt = intervals[j].w.T                        # (M, 10)
+        Sy = Sm[:M, :N_Y, :]
+        F += np.einsum("mil,mi,mik->lk", Sy, wt, Sy)
+        S = Sm[M]
+    wt = last_by_node[end]
+    F += S[:N_Y].T @ (wt[:, None] * S[:N_Y])
+    if not np.all(np.isfinite(F)):
+        raise IdentificationError(
+            f"identification: the Fisher information overflows in the segment of shooting "
+            f"nodes {first}..{end}: the states' sensitivities grow without bound along it "
+            "(a model that diverges on this log; check the preset and the fitted bounds)")
+    Fxx, Fxt, Ftt = F[:n_x, :n_x], F[:n_x, n_x:], F[n_x:, n_x:]
+    return Ftt - Fxt.T @ np.linalg.pinv(Fxx, rcond=1e-13) @ Fxt
 
 
 def covariance(info: np.ndarray, fit: tuple[FitParameter, ...],
@@ -422,16 +470,20 @@ def replay(log: FlightLog, params: VehicleParams) -> np.ndarray:
     """Free-run prediction of the channels over a log with the given parameters (n, 10).
 
     Each segment starts from its first measured sample (the thrusts at their target) and
-    is integrated with one RK4 step per sample on the logged thrust targets, without
-    correction from the measurements; samples outside the segments are NaN.
+    is integrated sample by sample (sub-stepped as in :func:`identify`) on the logged
+    thrust targets, without correction from the measurements; samples outside the
+    segments are NaN.
     """
     theta = ca.SX.sym("theta", 0)
-    rk4 = rk4_step_function(SymbolicVehicle(params, (), theta), 0, theta)
+    pieces = segments(log, params.hull.radius_m)
+    longest = max((float(np.diff(log.t[a:b]).max()) for a, b in pieces), default=0.0)
+    step = sample_step_function(SymbolicVehicle(params, (), theta), 0, theta,
+                                substeps(longest))
     target = thrust_targets(log, params)
     pred = np.full((len(log.t), N_Y), np.nan)
-    for a, b in segments(log, params.hull.radius_m):
+    for a, b in pieces:
         n = b - a - 1
-        run = rk4.mapaccum("run", n)
+        run = step.mapaccum("run", n)
         s0 = _guess(log, target, a)
         s0[10:14] = target[a]
         traj = np.asarray(run(s0, target[a:b - 1].T, np.diff(log.t[a:b])[None, :],

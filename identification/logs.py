@@ -107,6 +107,26 @@ def add_noise(log: FlightLog, noise: MeasurementNoise, seed: int) -> FlightLog:
     return replace(log, y=log.y + draw)
 
 
+def thinned(log: FlightLog, rate_hz: float) -> FlightLog:
+    """The log as a slower logger would have recorded it: its first sample in each window
+    of 1 / ``rate_hz`` [s] (a 100 Hz ``wievle sim`` log at 2 Hz keeps every 50th sample),
+    PWM and measurements alike.
+
+    Raises
+    ------
+    LogError
+        ``rate_hz`` not positive, or fewer than 2 samples left.
+    """
+    if not rate_hz > 0.0:
+        raise LogError(f"{log.source}: log rate {rate_hz} Hz: must be > 0")
+    window = np.floor((log.t - log.t[0]) * rate_hz + 1e-9)
+    keep = np.r_[True, np.diff(window) > 0]
+    if keep.sum() < 2:
+        raise LogError(f"{log.source}: fewer than 2 samples at {rate_hz} Hz "
+                       f"({log.t[-1] - log.t[0]:.3g} s long)")
+    return replace(log, t=log.t[keep], pwm=log.pwm[keep], y=log.y[keep])
+
+
 # --------------------------------------------------------------------------- CSV / NPZ
 
 def _table_csv(path: Path) -> dict[str, np.ndarray]:

@@ -19,6 +19,7 @@ give, which follow the output layer's target through the first-order lag of
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, fields, replace
 
@@ -59,6 +60,16 @@ _ZERO_SCALE = {"mass.cg_m": 0.01, "hydrostatics.cb_m": 0.01, "mass.added_inertia
                "drag.linear_damping": 0.1, "thrusters.reaction_torque_m": 0.01,
                "drag.moment_coefficient": 1.0, "drag.force_coefficient": 0.1,
                "mass.added_mass_kg": 1.0, "mass.entrained_water_kg": 1.0}
+
+# Longest RK4 step [s]. The model's fastest eigenvalue is the thrust lag's -1 / lag_s:
+# -20 /s on the preset (lag 0.05 s), -200 /s at FITTABLE's shortest lag (0.005 s); the rigid
+# body's grow with the rotation rate through the moment drag, ~30 /s per rad/s of roll rate
+# on the physical preset (6 /s at rest). RK4 is stable for h |lambda| < 2.78 on the negative
+# real axis (2.83 on the imaginary one): 0.01 s keeps h |lambda| <= 2 at every admissible
+# lag and rotations up to ~2.5 rad/s, and the preset's lag to h |lambda| = 0.2 (local error
+# ~1e-6). A log sample is integrated in as many such steps as its interval needs, so the
+# integration does not depend on the log's rate.
+MAX_STEP_S = 0.01
 
 _NAME = re.compile(r"^([a-z_]+)\.([a-z0-9_]+)(?:\[(\d+)\])?$")
 
@@ -285,3 +296,29 @@ def rk4_step_function(veh: SymbolicVehicle, n_theta: int, theta: ca.SX) -> ca.Fu
     k3 = f(s + h / 2 * k2, u, theta)
     k4 = f(s + h * k3, u, theta)
     return ca.Function("rk4", [s, u, h, theta], [s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+def substeps(interval_s: float) -> int:
+    """RK4 steps per sample so that none is longer than :data:`MAX_STEP_S` for a sample
+    interval of ``interval_s`` [s] (at least 1)."""
+    return max(1, math.ceil(interval_s / MAX_STEP_S - 1e-9))
+
+
+def sample_step_function(veh: SymbolicVehicle, n_theta: int, theta: ca.SX,
+                         n_sub: int) -> ca.Function:
+    """One log sample ``F(s, T_target, h, theta) -> s(t + h)``: ``n_sub`` RK4 steps of
+    h / n_sub with the target held (h may be 0); choose ``n_sub`` by :func:`substeps` for
+    the longest interval of the log.
+
+    With one step it is the RK4 step itself (an SX function); with more, a CasADi
+    ``mapaccum`` loop over that step (an MX function), so the expression, and the time
+    CasADi takes to differentiate it, does not grow with ``n_sub``.
+    """
+    rk4 = rk4_step_function(veh, n_theta, theta)
+    if n_sub == 1:
+        return rk4
+    s, u, h = ca.SX.sym("s", N_STATE), ca.SX.sym("u", 4), ca.SX.sym("h")
+    x = s
+    for _ in range(n_sub):
+        x = rk4(x, u, h / n_sub, theta)
+    return ca.Function("sample_step", [s, u, h, theta], [x])

@@ -18,9 +18,25 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-from wievle_ocp.identification.estimate import covariance
-from wievle_ocp.identification.logs import read_log, segments
-from wievle_ocp.identification.model import SymbolicVehicle, parse_fit, state_derivative
+from scipy.linalg import expm
+from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.identification.estimate import Z95, covariance, identify
+from wievle_ocp.identification.logs import (
+    MeasurementNoise,
+    add_noise,
+    read_log,
+    sample_rate_hz,
+    segments,
+    thinned,
+)
+from wievle_ocp.identification.model import (
+    SymbolicVehicle,
+    parse_fit,
+    rk4_step_function,
+    sample_step_function,
+    state_derivative,
+    substeps,
+)
 from wievle_ocp.models import load_params
 from wievle_ocp.models.dynamics import state_derivative as plant_derivative
 
@@ -136,6 +152,70 @@ def test_symbolic_model_equals_plant_model() -> None:
         ours = np.asarray(f(np.r_[x0[2:], thrust], thrust, [0.47, 0.05])).ravel()
         np.testing.assert_allclose(ours[:10], np.asarray(g(x0, thrust)).ravel()[2:],
                                    atol=1e-12)
+
+
+def _hover() -> tuple[np.ndarray, np.ndarray, ca.Function]:
+    """The identification state at rest at 2 m with the thrusts that hold it there, and
+    the model's right-hand side."""
+    theta = ca.SX.sym("theta", 0)
+    s, u = ca.SX.sym("s", 14), ca.SX.sym("u", 4)
+    f = ca.Function("f", [s, u], [state_derivative(SymbolicVehicle(BASE, (), theta), s, u)])
+    x = np.r_[2.0, np.zeros(13)]
+    dnu = ca.Function("dnu", [s], [ca.jacobian(f(s, s[10:14])[4:10], s[10:14])])
+    thrust = np.linalg.lstsq(np.asarray(dnu(x)), -np.asarray(f(x, np.zeros(4)))[4:10, 0],
+                             rcond=None)[0]
+    x[10:] = thrust
+    assert np.abs(np.asarray(f(x, thrust))).max() < 1e-12     # an equilibrium
+    return x, thrust, f
+
+
+@pytest.mark.parametrize("h", [0.001, 0.01, 0.1, 0.2, 0.5, 1.0])
+def test_one_sample_map_is_stable_at_every_log_rate(h: float) -> None:
+    """The map of one log sample (RK4 sub-stepped, as identification integrates it) at
+    1 kHz .. 1 Hz samples: at the hover equilibrium its Jacobian is the exact flow's,
+    expm(A h) (A the model's Jacobian, whose eigenvalues have real parts <= 0), to 1e-4;
+    its spectral radius is 1 from the depth and yaw integrators alone (A's two zero
+    eigenvalues: depth and heading do not restore) and every other mode decays. The single
+    RK4 step per sample this replaces has radius 5 at 0.2 s (R(h lambda) at the thrust
+    lag's lambda = -1 / 0.05 s)."""
+    x, thrust, f = _hover()
+    theta = ca.SX.sym("theta", 0)
+    veh = SymbolicVehicle(BASE, (), theta)
+    step = sample_step_function(veh, 0, theta, substeps(h))
+    s = ca.MX.sym("s", 14)
+    jac = np.asarray(ca.Function("j", [s], [ca.jacobian(step(s, thrust, h, []), s)])(x))
+    sx = ca.SX.sym("s", 14)
+    a = np.asarray(ca.Function("a", [sx], [ca.jacobian(f(sx, thrust), sx)])(x))
+    np.testing.assert_allclose(jac, expm(a * h), atol=1e-4)
+    modulus = np.sort(np.abs(np.linalg.eigvals(jac)))
+    assert modulus[-1] <= 1.0 + 1e-9 and modulus[-3] < 1.0, modulus
+    if h == 0.2:
+        rk4 = rk4_step_function(veh, 0, theta)
+        one = np.asarray(ca.Function("o", [sx], [ca.jacobian(rk4(sx, thrust, h, []),
+                                                             sx)])(x))
+        assert np.abs(np.linalg.eigvals(one)).max() == pytest.approx(5.0, rel=1e-6)
+
+
+def test_identifies_drag_from_2_hz_samples(runs: dict[str, Path]) -> None:
+    """`wievle excite`'s experiment flown with its controller at 2 Hz (the PWM changes at
+    the log's instants only, so the held samples are the input the plant had) on a plant
+    whose drag is 1.3 x the preset's, thinned to 2 Hz samples (every 50th of the 100 Hz
+    run, 41 samples) with the sensors' noise: the drag within 10 % of the plant's and its
+    95 % interval around it, as from the 100 Hz log."""
+    scenario = runs["dir"] / "two-hz.toml"
+    cd = TRUTH["drag.force_coefficient"]
+    scenario.write_text((runs["dir"] / "design" / "excitation.toml").read_text()
+                        + f"\n[rates]\ncontroller_hz = 2.0\n[params]\n"
+                        f"drag = {{ force_coefficient = {cd} }}\n")
+    assert main(["sim", str(scenario), "--out", str(runs["dir"] / "two-hz")]) == 0
+    log = thinned(read_log(runs["dir"] / "two-hz" / "timeseries.csv", BASE), 2.0)
+    assert sample_rate_hz(log) == pytest.approx(2.0)
+    noise = MeasurementNoise.from_specs(SensorSpecs.preset("mems"), 2.0)
+    fit = parse_fit(BASE, ["drag.force_coefficient"])
+    est = identify([add_noise(log, noise, 4)], [np.asarray(noise.sigma)], BASE, fit)
+    value, half = float(est.value[0]), Z95 * float(est.sigma[0])
+    assert abs(value - cd) <= 0.1 * cd, (value, cd)
+    assert value - half <= cd <= value + half, (value, half, cd)
 
 
 def test_recovers_perturbed_parameters(csv_report: dict) -> None:
