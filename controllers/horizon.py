@@ -2,8 +2,7 @@
 
 Every MPC (``mpc-linear``, ``nmpc``, ``nmpc-rt``, ``nmpc-6dof(-rt)``) runs its whole step in
 the compiled C of :mod:`wievle_ocp.controllers.native`; this class is the Python face of it. Per
-step
-the C code
+step the C code
 
 1. moves the disturbance estimate with the new state (:mod:`wievle_ocp.controllers.disturbance`) and
    centres the effort cost on the thrust that cancels it (offset-free MPC);

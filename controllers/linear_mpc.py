@@ -20,8 +20,7 @@ linearisation (:mod:`wievle_ocp.models.linearise`). Its state is the error in th
 u, v, w, r], so the yaw-0 linearisation holds at any heading and the matrices, P and q are
 constant. Its prediction is therefore time-invariant, and its step solves the QP condensed
 (:mod:`wievle_ocp.controllers.condensing`: the states eliminated, a dense QP in the inputs and
-slacks
-with a constant Hessian) with DAQP, a dense active-set solver warm-started with the last
+slacks with a constant Hessian) with DAQP, a dense active-set solver warm-started with the last
 working set: a step forms only the gradient, the bounds and the soft rows. Walls are
 half-planes in the earth frame; in the rotated error coordinates their rows are
 (R^T n) . e_xy >= ..., so with walls or blocks the soft rows change every step too.
@@ -371,8 +370,7 @@ class LinearMPC(HorizonController):
 
     with e_{k+1} = A e_k + B u_k + E d_hat and u_ref = T_ref - T_hover, the thrust that cancels
     the disturbance estimate (:mod:`wievle_ocp.controllers.disturbance`; zero with the observer
-    off).
-    The step runs in C (``wievle_ctrl.c``, with the QP of ``wv_daqp.c``).
+    off). The step runs in C (``wievle_ctrl.c``, with the QP of ``wv_daqp.c``).
 
     Parameters
     ----------

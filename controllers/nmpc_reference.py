@@ -5,8 +5,7 @@ with the disturbance observer off (d = 0, T_ref = the nominal hover trim, full t
 health, no thrust-rate cost or limit), stated here independently of the C step's SQP
 (``controllers/native/wv_osqp.c``): shooting map
 (:func:`wievle_ocp.controllers.prediction.shooting_map`), thrust box, hard velocity bounds,
-position,
-yaw residual 2 sin(e/2), velocity, Riccati terminal and effort costs. IPOPT (interior
+position, yaw residual 2 sin(e/2), velocity, Riccati terminal and effort costs. IPOPT (interior
 point, exact Hessian, filter line search; Waechter & Biegler 2006) solves it to its
 tolerance. The OCP is not convex, so IPOPT finds a local minimum; :meth:`ReferenceOCP.solve`
 solves each problem twice, from a cold start at hover and warm from the previous best

@@ -452,8 +452,7 @@ class InsEkf:
         Its ``x`` is the error state (zero between updates), ``P`` the covariance.
     aiding : dict
         Sensor name -> its :class:`~wievle_ocp.estimation.aiding.AidingSensor` (``specs.aiding``):
-        the
-        measurement model, noise and dimension the filter gates and fuses it with.
+        the measurement model, noise and dimension the filter gates and fuses it with.
     sensors : dict of SensorLog
         Accepted / rejected counts and NIS per sensor.
     divergence : list of DivergenceEvent

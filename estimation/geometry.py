@@ -7,8 +7,7 @@ eq. 2.18). Rotation vectors use the exponential map ``Exp(a) = I + sin|a| S(u) +
 
 The Euler-angle rotation, the yaw rotation and angle wrapping are defined once, in
 :mod:`wievle_ocp.models.rotations`; this module adds what only the filter needs (the exponential
-map,
-its tilt/heading split, quaternions), in NumPy for the per-sample arithmetic, where a
+map, its tilt/heading split, quaternions), in NumPy for the per-sample arithmetic, where a
 CasADi call would cost more than the arithmetic itself.
 """
 

@@ -4,8 +4,7 @@ Every sensor is a frozen ``*Spec`` dataclass (what the datasheet says, SI units)
 small stateful class that turns true states into measurements with randomness from its own
 :class:`numpy.random.SeedSequence` child. The aiding sensors' specs are
 :class:`~wievle_ocp.estimation.aiding.AidingSensor` objects: each also holds its measurement model
-for
-the filter (``h``), what it observes and its noise, and is registered in
+for the filter (``h``), what it observes and its noise, and is registered in
 :data:`~wievle_ocp.estimation.aiding.AIDING_SENSORS`, which :class:`SensorRig`, the filter and the
 studies iterate over. :class:`SensorRig` owns one of each and samples them on the IMU
 clock, so the same seed gives the same IMU noise whichever aiding sensors a suite uses

@@ -3,8 +3,7 @@
 The extra wrench available around trim thrust T0 is the polytope (a zonotope)
 {B4 (T - T0) : T_REV <= T <= T_FWD}; its extent along a direction is a small LP
 (:func:`wievle_ocp.models.allocation.max_wrench`). Through the drag law each force maps to the
-steady
-speed it can hold.
+steady speed it can hold.
 """
 
 from __future__ import annotations

@@ -8,8 +8,7 @@ Every function takes the kind of number its caller works in and returns the same
 Python floats (the PID cascade's per-step arithmetic, where a NumPy call costs more than the
 arithmetic), NumPy arrays (vectorised over leading axes: metrics, sensors, the EKF) or
 CasADi symbols (the symbolic model, :mod:`wievle_ocp.models.kinematics`). The formula is written
-once;
-only the sine and cosine are chosen to fit the argument.
+once; only the sine and cosine are chosen to fit the argument.
 """
 
 from __future__ import annotations

@@ -7,8 +7,7 @@ Two parts, every case through the same harness, output layer and metrics:
   wall, the metrics of :mod:`wievle_ocp.metrics` side by side;
 - where each controller breaks: the seeded off-nominal Monte Carlo of
   :mod:`wievle_ocp.studies.offnominal` (model mismatch, the EKF in the loop, thruster failure, a
-  slow
-  computer, currents), with a verdict per family written from the numbers of the run.
+  slow computer, currents), with a verdict per family written from the numbers of the run.
 
 Every case runs through :func:`wievle_ocp.executor.run_cases` (local processes, or a Dask
 cluster with ``scheduler``). The compute family needs each controller's solve-time profile

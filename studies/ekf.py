@@ -15,8 +15,7 @@ Method:
 - **Monte Carlo on the sensors and filter only.** Each run draws every sensor error and the
   initial alignment error from its seed (:class:`wievle_ocp.estimation.sensors.SensorRig`) and runs
   the EKF over the truth (:func:`wievle_ocp.estimation.navigation.run_navigation`). Run i uses seed
-  i
-  in every configuration, so configurations are compared on the same noise.
+  i in every configuration, so configurations are compared on the same noise.
 - **Configurations:** suites ``imu`` (GPS at the surface only), ``imu+depth+compass`` and
   ``imu+depth+compass+dvl``, each with the ``mems`` and ``tactical`` IMU, plus the DVL suite
   with GPS flicker at the surface (on/off, dropouts, 50 m outliers).

@@ -3,8 +3,7 @@
 ``nmpc`` (observer off) flies ``pose-fig35`` in the closed-loop harness. At every control
 step the same OCP (the same state and governed reference) is also solved by
 :class:`wievle_ocp.controllers.nmpc_reference.ReferenceOCP` with IPOPT, cold from hover and warm
-from
-its previous best solution, keeping the lower cost (the OCP is not convex: the best local
+from its previous best solution, keeping the lower cost (the OCP is not convex: the best local
 minimum found). Per step this records nmpc's status and SQP iterations, IPOPT's iterations
 of both solves, and how far nmpc's first thrust, plan [N] and cost are from that
 solution. The figures show what a step stopped at ``max_iter`` gives up, and how many

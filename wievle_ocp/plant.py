@@ -36,8 +36,7 @@ def plant_step_function(params: VehicleParams, dt: float, n_sub: int, jit: bool 
     jit : bool
         Compile the Function to C with the system compiler, cached on disk
         (:func:`wievle_ocp.models.codegen.compiled`: about 1.4 s once per parameter set and rates
-        for
-        10 sub-steps, then about 4 us per call instead of 25 us; ``wievle bench sim``
+        for 10 sub-steps, then about 4 us per call instead of 25 us; ``wievle bench sim``
         compares them).
 
     Returns
