@@ -11,8 +11,12 @@ weigh the measurements), below the CLI; it imports neither ``studies/`` nor ``tu
 - :mod:`wievle_ocp.identification.model`: the equations of motion with chosen parameters as CasADi
   symbols;
 - :mod:`wievle_ocp.identification.flight_log`: the cleaned log every reader returns, its error;
-- :mod:`wievle_ocp.identification.logs`: reading (CSV/NPZ), segments, measurement noise;
-- :mod:`wievle_ocp.identification.tlog`: MAVLink ``.tlog`` export and import (pymavlink);
+- :mod:`wievle_ocp.identification.logs`: reading (CSV/NPZ, and the dispatch of every
+  format), segments, measurement noise;
+- :mod:`wievle_ocp.identification.vehicle_log`: a vehicle's ``.tlog`` / ``.BIN`` through
+  :mod:`wievle_ocp.vehicle_logs`, its usable stretches, the thrusters mapped to its motors;
+- :mod:`wievle_ocp.identification.tlog`: a simulated run written as a MAVLink ``.tlog``
+  (``wievle sim --tlog``);
 - :mod:`wievle_ocp.identification.estimate`: multiple-shooting least squares on IPOPT, Fisher
   information, identifiability, replay;
 - :mod:`wievle_ocp.identification.excite`: experiment design (``wievle excite``), a D-optimal

@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     specs = SensorSpecs.preset(args.imu)
 
     def load(path: str, offset: int) -> tuple[FlightLog, np.ndarray]:
-        log = read_log(path, params, args.source)
+        log = read_log(path, params, args.source, args.sysid, args.motors)
         noise = MeasurementNoise.from_specs(specs, sample_rate_hz(log))
         if args.add_noise is not None:
             log = add_noise(log, noise, args.add_noise + offset)
@@ -166,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
         plot_validation(out / "validation.png", vlog, pred_fit, pred_pre, validation["fitted"])
     rep = report_dict(est, validation, logs)
     rep["settings"] = {"preset": args.preset, "source": args.source, "imu": args.imu,
+                       "motors": args.motors,
                        "add_noise": args.add_noise,
                        **asdict(IdentifySettings(steps_per_interval=args.interval_steps))}
     (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
@@ -189,7 +190,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_excite_parser(sub)
     p = sub.add_parser("identify", help="fit preset parameters to flight logs")
     p.add_argument("logs", nargs="+", metavar="LOG",
-                   help="timeseries.csv / timeseries.npz (wievle sim) or MAVLink .tlog")
+                   help="timeseries.csv / timeseries.npz (wievle sim), or a vehicle's "
+                   "ArduSub .tlog / DataFlash .BIN")
     p.add_argument("--preset", required=True, help="preset name or parameter TOML to fit")
     p.add_argument("--fit", nargs="+", required=True, metavar="NAME",
                    help="parameters by TOML path (drag.force_coefficient, mass.added_mass_kg, "
@@ -201,6 +203,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(default truth)")
     p.add_argument("--imu", choices=sorted(IMU_PRESETS), default="mems",
                    help="IMU whose gyro noise weighs the rates (default mems)")
+    p.add_argument("--motors", nargs="+", type=int, metavar="N",
+                   help=".tlog/.BIN: the log's motors (SERVOn_FUNCTION = 32 + N) driving "
+                   "the preset's thrusters 1..4, e.g. --motors 1 2 3 4 (default: motors "
+                   "1..4 when the log has exactly four)")
+    p.add_argument("--sysid", type=int, help=".tlog: the vehicle's MAVLink system id (a "
+                   "log with several submarines)")
     p.add_argument("--add-noise", type=int, metavar="SEED",
                    help="add the sensors' white noise (seeded) to noise-free simulated logs")
     p.add_argument("--interval-steps", type=int, default=IdentifySettings.steps_per_interval,

@@ -1,9 +1,10 @@
 """A cleaned flight log, the record every log reader returns, and its error.
 
 The readers (:mod:`wievle_ocp.identification.logs` for CSV/NPZ,
-:mod:`wievle_ocp.identification.tlog` for MAVLink) build a :class:`FlightLog` through
-:func:`clean` and raise :class:`LogError`; this module sits below both so that neither
-imports the other's reader.
+:mod:`wievle_ocp.identification.vehicle_log` for a vehicle's .tlog / .BIN) build a
+:class:`FlightLog` through :func:`clean` and raise a ``LogError`` (this module's, or
+:class:`wievle_ocp.vehicle_logs.LogError`: both are ``InputError``s, one line on the
+command line); this module sits below both so that neither imports the other's reader.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 A log is what a vehicle records: the ESC pulse widths it sent (the input) and its
 measurements (``CHANNELS``): depth, attitude (roll, pitch, yaw), body velocity (a DVL)
-and body rates (the gyro). Three formats are read:
+and body rates (the gyro). These formats are read:
 
 - ``timeseries.csv`` / ``timeseries.npz`` as ``wievle sim`` writes them
   (:meth:`wievle_ocp.results.SimResult.columns`): ``t_s``, ``pwm_1..4`` (or, without them,
@@ -11,7 +11,10 @@ and body rates (the gyro). Three formats are read:
   (``source="estimate"``, what an autopilot logs). A simulated log holds the true states;
   :func:`add_noise` gives them the sensors' white noise, so that a simulated run looks
   like a measured one.
-- MAVLink ``.tlog`` (:mod:`wievle_ocp.identification.tlog`).
+- a vehicle's own log, ArduSub telemetry ``.tlog`` or DataFlash ``.BIN``, through the
+  reader of every command that takes one, :func:`wievle_ocp.vehicle_logs.read_log`
+  (:mod:`wievle_ocp.identification.vehicle_log`: its usable stretches on the attitude grid,
+  the preset's thrusters mapped to the log's motors).
 
 Cleaning (:func:`~wievle_ocp.identification.flight_log.clean`, every format): samples are
 sorted by time (a stable sort), repeated timestamps keep their first sample, and
@@ -28,6 +31,7 @@ from __future__ import annotations
 import csv
 import math
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -219,17 +223,26 @@ def table_log(path: str, table: dict[str, np.ndarray], params: VehicleParams,
     return clean(str(path), t, pwm, y)
 
 
-def read_log(path: str | Path, params: VehicleParams, source: str = "truth") -> FlightLog:
-    """Read a log by its suffix: ``.tlog`` (MAVLink), ``.npz`` or ``.csv``."""
+def read_log(path: str | Path, params: VehicleParams, source: str = "truth",
+             sysid: int | None = None, motors: Sequence[int] | None = None) -> FlightLog:
+    """Read a log by its suffix: ``.npz`` or ``.csv`` (:func:`read_table_log`), a vehicle's
+    ``.tlog`` or ``.BIN`` (:func:`wievle_ocp.identification.vehicle_log.read_vehicle_log`,
+    with ``sysid`` and ``motors``).
+
+    Raises
+    ------
+    LogError
+        The file is missing, of an unknown format, or cannot be used (one line).
+    """
     path = Path(path)
     if not path.is_file():
         raise LogError(f"{path}: no such file")
-    if path.suffix == ".tlog":
+    if path.suffix.lower() in (".tlog", ".bin"):
         # deferred: pymavlink's dialect takes ~80 ms to import, and this module is loaded
         # whenever the CLI builds its parser (`wievle --help`)
-        from wievle_ocp.identification.tlog import read_tlog
+        from wievle_ocp.identification.vehicle_log import read_vehicle_log
 
-        return read_tlog(path, params)
+        return read_vehicle_log(path, sysid, motors)
     if path.suffix in (".csv", ".npz"):
         return read_table_log(path, params, source)
-    raise LogError(f"{path}: unknown log format (expected .csv, .npz or .tlog)")
+    raise LogError(f"{path}: unknown log format (expected .csv, .npz, .tlog or .BIN)")

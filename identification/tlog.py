@@ -1,4 +1,4 @@
-"""MAVLink telemetry logs (``.tlog``): export a simulated run, read a vehicle's log.
+"""MAVLink telemetry logs (``.tlog``): a simulated run as a ground station records a vehicle.
 
 Why ``pymavlink``: a ``.tlog`` is what QGroundControl and MAVProxy record from an
 ArduSub vehicle: every MAVLink frame as it arrived, each preceded by its arrival time
@@ -8,9 +8,16 @@ and checks (CRC, ``ardupilotmega`` dialect with its ``CRC_EXTRA``) the frames ex
 autopilot and the ground stations do; writing the encoder by hand would duplicate the
 definitions and risk logs no ground station reads.
 
-The messages, one set per logged sample (and a HEARTBEAT each second):
+First the vehicle's parameters, as a ground station receives them on connecting
+(PARAM_VALUE), and a STATUSTEXT naming the firmware (``wievle-ocp <version> sim``); then
+one set of messages per logged sample (and a HEARTBEAT, MAV_TYPE_SUBMARINE, each second):
 
 ========================  ===================================================================
+PARAM_VALUE               ``FRAME_CONFIG`` 7 (CUSTOM: the WIEVLE is none of ArduSub's frames),
+                          ``SERVO1..4_FUNCTION`` 33..36 (thruster i on output i = motor i),
+                          ``MOT_PWM_MIN/MAX`` (the preset's ESC range), ``BARO_PRIMARY`` 1
+                          (the Bar30, SCALED_PRESSURE2), ``BARO2_GND_PRESS``
+                          :data:`SURFACE_PRESSURE_PA`, ``BARO_SPEC_GRAV`` rho g / 9800
 ATTITUDE                  roll, pitch, yaw [rad]; rollspeed, pitchspeed, yawspeed = p, q, r
 SCALED_PRESSURE2          press_abs [hPa] = (SURFACE_PRESSURE_PA + rho g z) / 100 (the Bar30)
 VFR_HUD                   alt = -z [m], climb [m/s], heading [deg]
@@ -19,30 +26,31 @@ LOCAL_POSITION_NED        x, y, z [m], NED velocity R nu [m/s] (the DVL-aided po
 SERVO_OUTPUT_RAW          servo1..4_raw = ESC pulse widths of thrusters 1..4 [us], uint16
 ========================  ===================================================================
 
-The reader builds the sample grid from SERVO_OUTPUT_RAW (the input) and takes each
-channel from the message nearest in time within half a sample interval (NaN otherwise, a
-missing sample): depth from SCALED_PRESSURE2, else VFR_HUD; attitude and rates from
-ATTITUDE (float, finer than SCALED_IMU2's mrad/s, which is the fallback for the rates);
-body velocity = R^T v_NED from LOCAL_POSITION_NED and the ATTITUDE of the same instant.
+The parameters are what :func:`wievle_ocp.vehicle_logs.read_log`, the reader of every
+vehicle log, reads a real ArduSub log by, so a simulated tlog reads as a vehicle's with no
+value left to a default. ``BARO_SPEC_GRAV`` = rho g / 9800 makes ArduSub's depth
+conversion ((p - p_ground) / (9800 Pa/m x specific gravity), AP_Baro) give the plant's
+depth exactly (1.001 x rho / 1000 for g = 9.81).
 """
 
 from __future__ import annotations
 
 import math
 import struct
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from wievle_ocp.identification.flight_log import FlightLog, LogError, clean
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.rotations import body_to_ned
+from wievle_ocp.vehicle_logs.params import WATER_PA_PER_M
 
-SURFACE_PRESSURE_PA = 101325.0   # ASSUMED: the pressure the depth sensor was tared at
+from wievle_ocp.provenance import installed_version
+
+SURFACE_PRESSURE_PA = 101325.0   # the simulated Bar30's ground pressure (BARO2_GND_PRESS)
 START_US = 1_700_000_000_000_000  # tlog arrival time of t = 0 (2023-11-14 22:13 UTC)
-_V1, _V2 = 0xFE, 0xFD
+FRAME_CUSTOM = 7                  # ArduSub FRAME_CONFIG CUSTOM
 
 
 def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
@@ -56,7 +64,7 @@ def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
         ``wievle sim`` timeseries columns (``SimResult.columns()`` or timeseries.npz):
         ``t_s``, the 6-DOF state names, ``pwm_1..4``.
     params : VehicleParams
-        The plant (rho and g for the pressure).
+        The plant (rho and g for the pressure, the ESC's PWM range).
 
     Returns
     -------
@@ -82,7 +90,21 @@ def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
         out.extend(struct.pack(">Q", START_US + int(round(t_s * 1e6))))
         out.extend(msg.pack(link))
 
-    next_heartbeat = 0.0
+    logged = {"FRAME_CONFIG": FRAME_CUSTOM, "BARO_PRIMARY": 1,
+              "BARO2_GND_PRESS": SURFACE_PRESSURE_PA,
+              "BARO_SPEC_GRAV": rho_g / WATER_PA_PER_M,
+              "MOT_PWM_MIN": params.thrusters.pwm_min_us,
+              "MOT_PWM_MAX": params.thrusters.pwm_max_us,
+              **{f"SERVO{i}_FUNCTION": 32 + i for i in range(1, 5)}}
+    t0 = float(t[0]) if t.size else 0.0
+    put(t0, link.heartbeat_encode(mav.MAV_TYPE_SUBMARINE, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                  0, 0, mav.MAV_STATE_ACTIVE))
+    put(t0, link.statustext_encode(mav.MAV_SEVERITY_INFO,
+                                   f"wievle-ocp {installed_version()} sim".encode()))
+    for index, (name, value) in enumerate(logged.items()):
+        put(t0, link.param_value_encode(name.encode(), float(value),
+                                        mav.MAV_PARAM_TYPE_REAL32, len(logged), index))
+    next_heartbeat = t0 + 1.0
     for k, tk in enumerate(t.tolist()):
         ms = int(round(tk * 1e3))
         if tk >= next_heartbeat:
@@ -105,119 +127,3 @@ def write_tlog(path: str | Path, columns: dict[str, np.ndarray],
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(bytes(out))
     return path
-
-
-def _frames(path: Path, data: bytes) -> dict[str, list[tuple[float, mav.MAVLink_message]]]:
-    """Every message of a tlog by type: [(arrival time [s], message), ...]."""
-    link = mav.MAVLink(None)
-    by_type: dict[str, list[tuple[float, mav.MAVLink_message]]] = defaultdict(list)
-    pos = 0
-    while pos < len(data):
-        if len(data) - pos < 8 + 2:
-            raise LogError(f"{path}: byte {pos}: truncated record ({len(data) - pos} bytes "
-                           "left, no complete MAVLink header)")
-        stamp = struct.unpack(">Q", data[pos:pos + 8])[0]
-        magic, length = data[pos + 8], data[pos + 9]
-        if magic == _V2:
-            header, sig = 10, (13 if len(data) > pos + 10 and data[pos + 10] & 1 else 0)
-            msgid_at = slice(pos + 8 + 7, pos + 8 + 10)
-        elif magic == _V1:
-            header, sig = 6, 0
-            msgid_at = slice(pos + 8 + 5, pos + 8 + 6)
-        else:
-            raise LogError(f"{path}: byte {pos + 8}: not a MAVLink frame (start byte "
-                           f"0x{magic:02x}; not a .tlog or a corrupt one)")
-        size = header + length + 2 + sig
-        raw_id = data[msgid_at]
-        msgid = int.from_bytes(raw_id, "little") if len(raw_id) else -1
-        name = mav.mavlink_map[msgid].msgname if msgid in mav.mavlink_map else f"msgid {msgid}"
-        if pos + 8 + size > len(data):
-            raise LogError(f"{path}: {name} at byte {pos}: truncated record "
-                           f"({len(data) - pos - 8} of {size} bytes)")
-        try:
-            msg = link.decode(bytearray(data[pos + 8:pos + 8 + size]))
-        except mav.MAVError as exc:
-            raise LogError(f"{path}: {name} at byte {pos}: {exc}") from None
-        by_type[msg.get_type()].append(((stamp - START_US) / 1e6, msg))
-        pos += 8 + size
-    return by_type
-
-
-def _series(path: Path, by_type: dict, name: str, fields: tuple[str, ...],
-            time_field: str = "time_boot_ms") -> tuple[np.ndarray, np.ndarray] | None:
-    """(times [s], values (m, len(fields))) of one message type, sorted; None if absent."""
-    msgs = by_type.get(name)
-    if not msgs:
-        return None
-    scale = {"time_boot_ms": 1e-3, "time_usec": 1e-6}.get(time_field)
-    t = np.array([getattr(m, time_field) * scale if scale else stamp for stamp, m in msgs])
-    vals = np.array([[float(getattr(m, f)) for f in fields] for _, m in msgs])
-    bad = np.argwhere(~np.isfinite(vals))
-    if bad.size:
-        i, j = bad[0]
-        raise LogError(f"{path}: {name} at t = {t[i]:.3f} s: {fields[j]} is not finite")
-    order = np.argsort(t, kind="stable")
-    return t[order], vals[order]
-
-
-def _nearest(grid: np.ndarray, series: tuple[np.ndarray, np.ndarray] | None,
-             tol: float, n_fields: int) -> np.ndarray:
-    """Values of ``series`` at the grid instants (nearest within ``tol``, else NaN)."""
-    out = np.full((len(grid), n_fields), np.nan)
-    if series is None:
-        return out
-    t, vals = series
-    j = np.clip(np.searchsorted(t, grid), 1, len(t) - 1) if len(t) > 1 else np.zeros(
-        len(grid), dtype=int)
-    if len(t) > 1:
-        j = np.where(np.abs(t[j - 1] - grid) <= np.abs(t[j] - grid), j - 1, j)
-    ok = np.abs(t[j] - grid) <= tol
-    out[ok] = vals[j[ok]]
-    return out
-
-
-def read_tlog(path: str | Path, params: VehicleParams) -> FlightLog:
-    """Read a MAVLink ``.tlog`` into a :class:`FlightLog` (module docstring: the channels).
-
-    Raises
-    ------
-    LogError
-        A truncated record, a frame with a bad checksum or an unknown start byte, a message
-        with a non-finite field, no SERVO_OUTPUT_RAW, no ATTITUDE, or no depth
-        (SCALED_PRESSURE2 or VFR_HUD); the message names the file and the message type.
-    """
-    path = Path(path)
-    by_type = _frames(path, path.read_bytes())
-    servo = _series(path, by_type, "SERVO_OUTPUT_RAW",
-                    ("servo1_raw", "servo2_raw", "servo3_raw", "servo4_raw"), "time_usec")
-    if servo is None:
-        raise LogError(f"{path}: SERVO_OUTPUT_RAW: no messages (the thrust commands are "
-                       "needed)")
-    attitude = _series(path, by_type, "ATTITUDE", ("roll", "pitch", "yaw", "rollspeed",
-                                                   "pitchspeed", "yawspeed"))
-    if attitude is None:
-        raise LogError(f"{path}: ATTITUDE: no messages")
-    grid, pwm = servo
-    keep = np.r_[True, np.diff(grid) > 0.0]
-    tol = 0.5 * float(np.median(np.diff(grid[keep]))) if keep.sum() > 1 else 0.0
-    att = _nearest(grid, attitude, tol, 6)
-    pressure = _series(path, by_type, "SCALED_PRESSURE2", ("press_abs",))
-    hp = params.hydrostatics
-    if pressure is not None:
-        z = (_nearest(grid, pressure, tol, 1)[:, 0] * 100.0 - SURFACE_PRESSURE_PA) / (
-            hp.rho_kg_m3 * hp.g_m_s2)
-    else:
-        hud = _series(path, by_type, "VFR_HUD", ("alt",), time_field="")
-        if hud is None:
-            raise LogError(f"{path}: SCALED_PRESSURE2 / VFR_HUD: no messages (no depth)")
-        z = -_nearest(grid, hud, tol, 1)[:, 0]
-    rates = att[:, 3:6]
-    if np.isnan(rates).all():
-        imu = _series(path, by_type, "SCALED_IMU2", ("xgyro", "ygyro", "zgyro"))
-        rates = _nearest(grid, imu, tol, 3) * 1e-3
-    local = _series(path, by_type, "LOCAL_POSITION_NED", ("vx", "vy", "vz"))
-    v_ned = _nearest(grid, local, tol, 3)
-    R = body_to_ned(att[:, 0], att[:, 1], att[:, 2])
-    nu = np.einsum("nji,nj->ni", R, v_ned)
-    y = np.column_stack([z, att[:, 0:3], nu, rates])   # CHANNELS order
-    return clean(str(path), grid, pwm, y)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -37,8 +38,12 @@ from wievle_ocp.identification.model import (
     state_derivative,
     substeps,
 )
+from wievle_ocp.identification.tlog import write_tlog
 from wievle_ocp.models import load_params
+from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.dynamics import state_derivative as plant_derivative
+from wievle_ocp.vehicle_logs import read_log as read_vehicle_log
+from wievle_ocp.vehicle_logs.samples import on_attitude_grid
 
 from wievle_ocp.cli import main
 
@@ -315,10 +320,29 @@ def test_tlog_gives_the_csv_estimates(csv_report: dict, runs: dict[str, Path]) -
 
 
 def test_tlog_reads_back_the_run(runs: dict[str, Path]) -> None:
-    csv, tlog = read_log(runs["csv"], BASE), read_log(runs["tlog"], BASE)
-    np.testing.assert_allclose(tlog.t, csv.t, atol=1e-6)
-    assert np.max(np.abs(tlog.pwm - csv.pwm)) <= 0.5 + 1e-9
-    np.testing.assert_allclose(tlog.y, csv.y, atol=2e-5)
+    """`wievle sim --tlog` read by the reader of real logs (vehicle_logs.read_log, on its
+    attitude grid) gives the run back: without a warning (every parameter the reader
+    takes is in the tlog), the firmware, frame and motors it names, the times to the
+    millisecond ATTITUDE carries, the 12 states to float32 and 1 ms rounding, the PWM to
+    the 1 us of SERVO_OUTPUT_RAW; and identification's reader keeps all of it."""
+    with np.load(runs["dir"] / "fit" / "timeseries.npz") as npz:
+        run = dict(npz)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        log = read_vehicle_log(runs["tlog"])
+    assert log.warnings == ()
+    assert log.firmware.startswith("wievle-ocp ") and log.firmware.endswith(" sim")
+    assert (log.frame, log.motors, log.params.ground_pressure_pa) == ("CUSTOM", 4, 101325.0)
+    samples = on_attitude_grid(log)
+    np.testing.assert_allclose(samples.t, np.round(run["t_s"] * 1e3) / 1e3, rtol=0,
+                               atol=1e-12)
+    state = np.column_stack([run[n] for n in STATE_NAMES_6DOF])
+    np.testing.assert_allclose(samples.state, state, atol=2e-5)
+    pwm = np.column_stack([run[f"pwm_{i}"] for i in range(1, 5)])
+    assert np.max(np.abs(samples.pwm - pwm)) <= 0.5 + 1e-9
+    flight = read_log(runs["tlog"], BASE)
+    assert len(flight.t) == len(run["t_s"])
+    np.testing.assert_allclose(flight.y, state[:, 2:], atol=2e-5)
 
 
 def _one_line_error(capsys: pytest.CaptureFixture, argv: list[str], *words: str) -> None:
@@ -344,15 +368,16 @@ def test_bad_logs_one_line_errors(runs: dict[str, Path], tmp_path: Path,
     row[j] = "nan"
     nan.write_text("\n".join([*lines[:5], ",".join(row), *lines[6:]]) + "\n")
     _one_line_error(capsys, ["identify", str(nan), *args], "nan.csv", "'w'", "NaN", "row 5")
-    data = runs["tlog"].read_bytes()
-    cut = tmp_path / "cut.tlog"
-    cut.write_bytes(data[:len(data) // 2 + 17])
-    _one_line_error(capsys, ["identify", str(cut), *args], "cut.tlog", "truncated")
-    flipped = bytearray(data)
-    flipped[40] ^= 0xFF
-    bad = tmp_path / "crc.tlog"
-    bad.write_bytes(bytes(flipped))
-    _one_line_error(capsys, ["identify", str(bad), *args], "crc.tlog")
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    _one_line_error(capsys, ["identify", str(empty), *args], "empty.tlog", "empty")
+    shallow = tmp_path / "shallow.tlog"
+    with np.load(runs["dir"] / "fit" / "timeseries.npz") as npz:
+        write_tlog(shallow, {**dict(npz), "z": np.full(len(npz["t_s"]), 0.02)}, BASE)
+    _one_line_error(capsys, ["identify", str(shallow), *args], "shallow.tlog",
+                    "no usable segment", "at the surface")
+    _one_line_error(capsys, ["identify", str(runs["tlog"]), *args, "--motors", "1", "2",
+                             "3", "3"], "--motors 1 2 3 3", "4 different motors")
     _one_line_error(capsys, ["identify", str(runs["csv"]), "--preset", "physical", "--fit",
                              "thrusters.azimuth_deg", "--out", str(tmp_path / "o")],
                     "thrusters.azimuth_deg", "not a fittable")

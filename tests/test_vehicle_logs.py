@@ -406,6 +406,27 @@ def test_real_logs_have_no_usable_stretch(name: str, json_dir: Path) -> None:
     assert surface > 0.95 * (info["stretches"][-1]["t1"] - info["stretches"][0]["t0"])
 
 
+@pytest.mark.parametrize("name", [TLOG_411, TLOG_2023, BIN])
+def test_identify_on_real_logs_is_one_error_line(name: str, json_dir: Path, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """`wievle identify` on each real log, through the same reader: without --motors, one
+    line naming the log's motor count (8, 8, 6) and the preset's 4 thrusters; with
+    --motors 1 2 3 4, one line saying no segment is usable and listing the stretches
+    `wievle log info` finds, each with its reason ("at the surface" among them)."""
+    path = _path(name)
+    argv = ["identify", str(path), "--preset", "physical", "--fit", "drag.force_coefficient",
+            "--out", str(tmp_path / "id")]
+    code, _, err = _cli(capsys, *argv)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("wievle: error:"), err
+    assert f"the log has {EXPECTED[name][2]} motors" in err and "4 thrusters" in err, err
+    code, _, err = _cli(capsys, *argv, "--motors", "1", "2", "3", "4")
+    assert code == 2 and err.count("\n") == 1 and err.startswith("wievle: error:"), err
+    assert "no usable segment" in err and "at the surface" in err, err
+    for s in _info(path, json_dir)["stretches"]:
+        assert f"{s['t0']:.1f}..{s['t1']:.1f} s {s['reason']}" in err, (s, err)
+    assert not (tmp_path / "id").exists()
+
+
 def test_stretches_of_a_synthetic_dive(tmp_path: Path) -> None:
     """30 s of a vehicle: at the surface for 10 s, then at 1 m with its thrusters at
     neutral for 10 s, then thrusting: three stretches with their reasons, edges within one

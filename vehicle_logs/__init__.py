@@ -10,7 +10,21 @@ This package sits at the level of ``models/``: it imports NumPy, pymavlink and
 ``wievle_ocp.models`` only.
 """
 
+from __future__ import annotations
+
+from typing import Any
+
 from wievle_ocp.vehicle_logs.errors import LogError
-from wievle_ocp.vehicle_logs.log import VehicleLog, read_log
 
 __all__ = ["LogError", "VehicleLog", "read_log"]
+
+
+def __getattr__(name: str) -> Any:
+    """``read_log`` and ``VehicleLog`` from :mod:`.log`, imported on first use."""
+    if name in ("VehicleLog", "read_log"):
+        # deferred: the reader loads pymavlink (~0.1 s) and the CLI imports this package
+        # to build its parser (`wievle log`): this keeps the CLI's start-up fast
+        from wievle_ocp.vehicle_logs import log
+
+        return getattr(log, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

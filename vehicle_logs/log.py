@@ -44,7 +44,8 @@ from wievle_ocp.vehicle_logs.raw import RawLog
 from wievle_ocp.vehicle_logs.series import Series
 from wievle_ocp.vehicle_logs.telemetry import read_telemetry
 
-_FIRMWARE = re.compile(r"^((?:Ardu\w+|APM:\w+) V\d[^(]*)")
+# ArduPilot's version banner, or the one wievle sim --tlog writes (identification/tlog.py)
+_FIRMWARE = re.compile(r"^((?:Ardu\w+|APM:\w+) V\d[^(]*|wievle-ocp \S+ sim)")
 _FRAME = re.compile(r"^Frame: (\S+)")
 
 
@@ -77,8 +78,8 @@ class VehicleLog:
     vehicle : (int, int) or None
         The vehicle's MAVLink (system, component) in a tlog.
     firmware : str
-        From the first STATUSTEXT / MSG naming it (``"ArduSub V4.1.1 BETA5"``), else
-        ``"unknown"``.
+        From the first STATUSTEXT / MSG naming it (``"ArduSub V4.1.1 BETA5"``, or
+        ``"wievle-ocp 0.2.0 sim"`` for a simulated run), else ``"unknown"``.
     frame : str
         ``FRAME_CONFIG`` by name, else the firmware's ``Frame:`` message, else
         ``"unknown"``.
