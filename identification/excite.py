@@ -73,7 +73,12 @@ from wievle_ocp.identification.estimate import (
     log_det_criterion,
 )
 from wievle_ocp.identification.flight_log import CHANNELS
-from wievle_ocp.identification.logs import MeasurementNoise, sample_rate_hz, table_log
+from wievle_ocp.identification.logs import (
+    MeasurementNoise,
+    sample_rate_hz,
+    table_log,
+    thinned,
+)
 from wievle_ocp.identification.model import parse_fit
 from wievle_ocp.models.params import VehicleParams, load_params
 from wievle_ocp.models.validation import InputError
@@ -155,6 +160,12 @@ class ExciteSettings:
         Seed of the optimiser.
     imu : str
         IMU preset whose gyro noise weighs the rates.
+    log_rate_hz : float or None
+        Rate the vehicle will log at [Hz]: each candidate's run is thinned to it
+        (:func:`wievle_ocp.identification.logs.thinned`) before its information is
+        computed, each sample with the noise of the 100 Hz stream it is taken from (a
+        telemetry stream samples the autopilot's estimate, it does not average it); None
+        keeps the simulation's 100 Hz.
     """
 
     preset: str
@@ -172,6 +183,7 @@ class ExciteSettings:
     generations: int = 3
     seed: int = 0
     imu: str = "mems"
+    log_rate_hz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -329,8 +341,12 @@ def evaluate(case: tuple[ExciteSettings, Pool, tuple[float, ...]]) -> dict[str, 
                                          source="<excitation>"))
     viol = violations(result, pool, params)
     log = table_log("<excitation>", result.columns(), params)
+    # a slower log samples the same streams: each sample keeps the noise of the stream
+    # it is taken from (the simulation's rate), there are fewer of them
     sigma = np.asarray(MeasurementNoise.from_specs(SensorSpecs.preset(settings.imu),
                                                    sample_rate_hz(log)).sigma)
+    if settings.log_rate_hz is not None:
+        log = thinned(log, settings.log_rate_hz)
     info = expected_information([log], [sigma], params, fit)
     return {"design": asdict(design), "log_det": log_det_criterion(info, fit),
             "violations": viol, "information": info.tolist(), "sigma": sigma.tolist(),
@@ -449,9 +465,13 @@ def run(args: argparse.Namespace) -> int:
         raise ExciteError(f"--margin: must be >= 0 m, got {args.margin}")
     if args.depth[0] < 0.0 or args.depth[0] >= args.depth[1]:
         raise ExciteError(f"--depth: need 0 <= min < max, got {args.depth}")
+    if args.log_rate is not None and not 0.0 < args.log_rate <= 100.0:
+        raise ExciteError(f"--log-rate: must be within (0, 100] Hz (the simulation logs at "
+                          f"100 Hz), got {args.log_rate}")
     settings = ExciteSettings(preset=preset, fit=names, duration_s=args.duration, axes=axes,
                               controller=args.controller, population=args.population,
-                              generations=args.generations, seed=args.seed, imu=args.imu)
+                              generations=args.generations, seed=args.seed, imu=args.imu,
+                              log_rate_hz=args.log_rate)
     pool = Pool(length_m=args.pool[0], width_m=args.pool[1], depth_min_m=args.depth[0],
                 depth_max_m=args.depth[1], margin_m=args.margin,
                 thrust_fraction=args.thrust_fraction)
@@ -482,8 +502,9 @@ def run(args: argparse.Namespace) -> int:
                      "design": r["design"]} for r in history],
     }
     raw = scenario_dict(design, settings, pool)
+    rate = "" if args.log_rate is None else f" --log-rate {args.log_rate:g}"
     header = (f"wievle excite --preset {args.preset} --fit {' '.join(names)} --duration "
-              f"{args.duration} --axes {' '.join(axes)} --seed {args.seed}\n"
+              f"{args.duration} --axes {' '.join(axes)} --seed {args.seed}{rate}\n"
               "Closed-loop multisine pose excitation (identification/excite.py). Fly it with\n"
               "`wievle sim excitation.toml`; on the vehicle replay excitation.csv as pose\n"
               "setpoints (t_s from the start) under the same controller.")
@@ -507,7 +528,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"simulated on {args.preset}: depth {best['depth_m'][0]:.2f}-{best['depth_m'][1]:.2f} m, "
           f"wall clearance >= {best['min_wall_clearance_m']:.2f} m, thrust "
           f"{best['thrust_n'][0]:.1f}..{best['thrust_n'][1]:.1f} N")
-    print("expected 95 % intervals (at the preset's values):")
+    at = "" if args.log_rate is None else f", logged at {args.log_rate:g} Hz"
+    print(f"expected 95 % intervals (at the preset's values{at}):")
     for name, e in ci["estimates"].items():
         print(f"  {name:40s} {e['value']:.6g} +- {e['ci95_high'] - e['value']:.3g} "
               f"({100 * e['ci95_relative']:.3g} %)")
@@ -550,4 +572,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, help="parallel simulations (default all cores)")
     p.add_argument("--imu", choices=sorted(IMU_PRESETS), default="mems",
                    help="IMU whose gyro noise weighs the rates (default mems)")
+    p.add_argument("--log-rate", type=float, metavar="HZ",
+                   help="rate the vehicle logs at: the expected intervals are those of the "
+                   "runs thinned to it (default: the simulation's 100 Hz)")
     p.set_defaults(func=run)

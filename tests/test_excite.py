@@ -12,7 +12,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wievle_ocp.identification.excite import AXES, Design, ExciteSettings, frequencies
+from wievle_ocp.identification.estimate import covariance
+from wievle_ocp.identification.excite import (
+    AXES,
+    Design,
+    ExciteSettings,
+    Pool,
+    evaluate,
+    frequencies,
+)
+from wievle_ocp.identification.model import parse_fit
 from wievle_ocp.models import load_params
 
 from wievle_ocp.cli import main
@@ -118,11 +127,31 @@ def _one_line(capsys: pytest.CaptureFixture, argv: list[str], *words: str) -> No
         assert w in err, err
 
 
+def test_log_rate_widens_the_expected_intervals() -> None:
+    """One candidate evaluated with its run logged at 100 Hz and thinned to 2 Hz (every 50th
+    sample, --log-rate 2): the expected 1-sigma of each parameter grows, by at most
+    sqrt(50) (x 1.1: the held 2 Hz input moves the linearisation): the 2 Hz samples are 1
+    in 50 of the same samples with the same noise, and the information of a subset of
+    independent samples is at most the whole's and at least its share."""
+    pool = Pool(length_m=5.0, width_m=3.5, depth_min_m=1.0, depth_max_m=2.6)
+    fit = parse_fit(PARAMS, FIT)
+    sigma = {}
+    for rate in (None, 2.0):
+        settings = ExciteSettings("physical", tuple(FIT), 20.0, axes=("x", "y", "z"),
+                                  log_rate_hz=rate)
+        row = evaluate((settings, pool, (0.6, 0.6, 0.6, -0.5, 2.0)))
+        cov, _, _ = covariance(np.asarray(row["information"]), fit)
+        sigma[rate] = np.sqrt(np.diag(cov))
+    ratio = sigma[2.0] / sigma[None]
+    assert np.all(ratio > 1.0) and np.all(ratio < 1.1 * np.sqrt(50.0)), ratio
+
+
 def test_bad_requests_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     base = ["excite", "--preset", "physical", "--duration", "20", "--out", str(tmp_path / "o")]
     _one_line(capsys, [*base, "--fit", "thrusters.azimuth_deg"], "not a fittable")
     _one_line(capsys, [*base, "--fit", *FIT, "--axes", "roll"], "--axes", "roll")
     _one_line(capsys, [*base, "--fit", *FIT, "--pool", "0.8", "4"], "--pool", "no room")
+    _one_line(capsys, [*base, "--fit", *FIT, "--log-rate", "0"], "--log-rate", "(0, 100]")
     # a thrust budget no candidate can keep: found by simulating, not by the bounds
     _one_line(capsys, [*base, "--fit", *FIT, "--thrust-fraction", "0.02", "--population",
                        "5", "--generations", "0"], "no candidate", "stayed within")

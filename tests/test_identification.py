@@ -205,17 +205,19 @@ def test_identifies_drag_from_2_hz_samples(runs: dict[str, Path]) -> None:
     """`wievle excite`'s experiment flown with its controller at 2 Hz (the PWM changes at
     the log's instants only, so the held samples are the input the plant had) on a plant
     whose drag is 1.3 x the preset's, thinned to 2 Hz samples (every 50th of the 100 Hz
-    run, 41 samples) with the sensors' noise: the drag within 10 % of the plant's and its
-    95 % interval around it, as from the 100 Hz log."""
+    run, 41 samples) with the sensors' noise at 100 Hz: the drag within 10 % of the plant's
+    and its 95 % interval around it."""
     scenario = runs["dir"] / "two-hz.toml"
     cd = TRUTH["drag.force_coefficient"]
     scenario.write_text((runs["dir"] / "design" / "excitation.toml").read_text()
                         + f"\n[rates]\ncontroller_hz = 2.0\n[params]\n"
                         f"drag = {{ force_coefficient = {cd} }}\n")
     assert main(["sim", str(scenario), "--out", str(runs["dir"] / "two-hz")]) == 0
-    log = thinned(read_log(runs["dir"] / "two-hz" / "timeseries.csv", BASE), 2.0)
+    full = read_log(runs["dir"] / "two-hz" / "timeseries.csv", BASE)
+    log = thinned(full, 2.0)
     assert sample_rate_hz(log) == pytest.approx(2.0)
-    noise = MeasurementNoise.from_specs(SensorSpecs.preset("mems"), 2.0)
+    # each 2 Hz sample carries the noise of the 100 Hz stream it is taken from
+    noise = MeasurementNoise.from_specs(SensorSpecs.preset("mems"), sample_rate_hz(full))
     fit = parse_fit(BASE, ["drag.force_coefficient"])
     est = identify([add_noise(log, noise, 4)], [np.asarray(noise.sigma)], BASE, fit)
     value, half = float(est.value[0]), Z95 * float(est.sigma[0])
