@@ -21,10 +21,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm, null_space
-from wievle_ocp.models.dynamics import state_derivative
+from wievle_ocp.models.dynamics import specific_force
 from wievle_ocp.models.linearise import LinearModel
 from wievle_ocp.models.params import VehicleParams
-from wievle_ocp.models.rotations import down_in_body
 
 RANK_RTOL = 1e-9
 # Eigenvalues closer than this (relative to ||A||) are one mode; real parts within it of
@@ -266,12 +265,9 @@ def imu_output_matrix(params: VehicleParams, model: LinearModel) -> np.ndarray:
         raise ValueError("model: sensor models need the 6-DOF linearisation (12 states)")
     x = ca.SX.sym("x", 12)
     thrust = ca.SX.sym("T", 4)
-    nu_dot = state_derivative(params, x, thrust, ca.DM.zeros(3), 6)[6:9]
-    phi, theta = x[3], x[4]
-    gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(*down_in_body(phi, theta))
-    specific_force = nu_dot + ca.cross(x[9:12], x[6:9]) - gravity_b
+    f_b = specific_force(params, x, thrust, ca.DM.zeros(3))
     C = ca.Function("imu_output_jacobian", [x, thrust],
-                    [ca.jacobian(ca.vertcat(x[9:12], specific_force), x)])
+                    [ca.jacobian(ca.vertcat(x[9:12], f_b), x)])
     return np.asarray(C(model.x0, model.u0))
 
 

@@ -197,6 +197,28 @@ def state_derivative(
     raise ValueError(f"dof: must be 6 or 4, got {dof!r}")
 
 
+def specific_force(params: VehicleParams, x: ca.SX, thrust: ca.SX, current: ca.SX) -> ca.SX:
+    """What an accelerometer at the body origin measures: the specific force in {B} [m/s^2].
+
+    f_b = nu1_dot + omega x nu1 - R^T g, g = (0, 0, g) NED gravity (Fossen 2021 eq. 14.3
+    without bias and noise): the acceleration of the origin relative to the earth, in body
+    axes, minus gravity. At rest and level it reads (0, 0, -g).
+
+    Parameters
+    ----------
+    params : VehicleParams
+    x : (12,) CasADi expression
+        6-DOF state (docs/design.md, Conventions).
+    thrust : (4,) CasADi expression
+        Thrust the thrusters give [N].
+    current : (3,) CasADi expression
+        NED water velocity [m/s].
+    """
+    nu1_dot = state_derivative(params, x, thrust, current, 6)[6:9]
+    gravity_b = params.hydrostatics.g_m_s2 * ca.vertcat(*down_in_body(x[3], x[4]))
+    return nu1_dot + ca.cross(x[9:12], x[6:9]) - gravity_b
+
+
 def dynamics(params: VehicleParams, dof: int = 6, current: bool = False,
              with_surface: bool = True) -> ca.Function:
     """The WIEVLE's equations of motion as a CasADi Function.

@@ -35,6 +35,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from wievle_ocp import __version__
+from wievle_ocp.bridge.command import add_parser as add_sitl_parser
 from wievle_ocp.cache_command import add_parser as add_cache_parser
 from wievle_ocp.compute import as_table, compute_model
 from wievle_ocp.controllers import controller_names
@@ -308,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune_parser(sub)
     add_cache_parser(sub)
     add_log_parser(sub)
+    add_sitl_parser(sub)
 
     p = sub.add_parser("all", help="run every study on its defaults (the main job)")
     p.add_argument("--out", default="results", help="output folder (default: results)")
