@@ -35,6 +35,7 @@ from wievle_ocp.identification.logs import (  # noqa: E402
     add_noise,
     read_log,
     sample_rate_hz,
+    thinned,
 )
 from wievle_ocp.identification.model import parse_fit, with_values  # noqa: E402
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
@@ -146,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     def load(path: str, offset: int) -> tuple[FlightLog, np.ndarray]:
         log = read_log(path, params, args.source, args.sysid, args.motors)
         noise = MeasurementNoise.from_specs(specs, sample_rate_hz(log))
+        if args.log_rate is not None:   # the same streams sampled slower: same noise each
+            log = thinned(log, args.log_rate)
         if args.add_noise is not None:
             log = add_noise(log, noise, args.add_noise + offset)
         return log, np.asarray(noise.sigma)
@@ -166,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         plot_validation(out / "validation.png", vlog, pred_fit, pred_pre, validation["fitted"])
     rep = report_dict(est, validation, logs)
     rep["settings"] = {"preset": args.preset, "source": args.source, "imu": args.imu,
-                       "motors": args.motors,
+                       "motors": args.motors, "log_rate_hz": args.log_rate,
                        "add_noise": args.add_noise,
                        **asdict(IdentifySettings(steps_per_interval=args.interval_steps))}
     (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
@@ -211,6 +214,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "log with several submarines)")
     p.add_argument("--add-noise", type=int, metavar="SEED",
                    help="add the sensors' white noise (seeded) to noise-free simulated logs")
+    p.add_argument("--log-rate", type=float, metavar="HZ",
+                   help="thin every log to this rate before fitting (what a vehicle "
+                   "logging at HZ would record; each sample keeps its noise)")
     p.add_argument("--interval-steps", type=int, default=IdentifySettings.steps_per_interval,
                    help="log samples per shooting interval (default %(default)s)")
     p.set_defaults(func=run)

@@ -20,16 +20,8 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.linalg import expm
-from wievle_ocp.estimation.sensors import SensorSpecs
-from wievle_ocp.identification.estimate import Z95, covariance, identify
-from wievle_ocp.identification.logs import (
-    MeasurementNoise,
-    add_noise,
-    read_log,
-    sample_rate_hz,
-    segments,
-    thinned,
-)
+from wievle_ocp.identification.estimate import covariance
+from wievle_ocp.identification.logs import read_log, segments
 from wievle_ocp.identification.model import (
     SymbolicVehicle,
     parse_fit,
@@ -204,25 +196,24 @@ def test_one_sample_map_is_stable_at_every_log_rate(h: float) -> None:
 def test_identifies_drag_from_2_hz_samples(runs: dict[str, Path]) -> None:
     """`wievle excite`'s experiment flown with its controller at 2 Hz (the PWM changes at
     the log's instants only, so the held samples are the input the plant had) on a plant
-    whose drag is 1.3 x the preset's, thinned to 2 Hz samples (every 50th of the 100 Hz
-    run, 41 samples) with the sensors' noise at 100 Hz: the drag within 10 % of the plant's
-    and its 95 % interval around it."""
+    whose drag is 1.3 x the preset's, thinned to 2 Hz samples by `wievle identify
+    --log-rate 2` (every 50th of the 100 Hz run, 41 samples, each with the sensors' noise
+    at 100 Hz): the drag within 10 % of the plant's and its 95 % interval around it."""
     scenario = runs["dir"] / "two-hz.toml"
     cd = TRUTH["drag.force_coefficient"]
     scenario.write_text((runs["dir"] / "design" / "excitation.toml").read_text()
                         + f"\n[rates]\ncontroller_hz = 2.0\n[params]\n"
                         f"drag = {{ force_coefficient = {cd} }}\n")
     assert main(["sim", str(scenario), "--out", str(runs["dir"] / "two-hz")]) == 0
-    full = read_log(runs["dir"] / "two-hz" / "timeseries.csv", BASE)
-    log = thinned(full, 2.0)
-    assert sample_rate_hz(log) == pytest.approx(2.0)
-    # each 2 Hz sample carries the noise of the 100 Hz stream it is taken from
-    noise = MeasurementNoise.from_specs(SensorSpecs.preset("mems"), sample_rate_hz(full))
-    fit = parse_fit(BASE, ["drag.force_coefficient"])
-    est = identify([add_noise(log, noise, 4)], [np.asarray(noise.sigma)], BASE, fit)
-    value, half = float(est.value[0]), Z95 * float(est.sigma[0])
-    assert abs(value - cd) <= 0.1 * cd, (value, cd)
-    assert value - half <= cd <= value + half, (value, half, cd)
+    out = runs["dir"] / "id-two-hz"
+    assert main(["identify", str(runs["dir"] / "two-hz" / "timeseries.csv"), "--preset",
+                 "physical", "--fit", "drag.force_coefficient", "--add-noise", "4",
+                 "--log-rate", "2", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["logs"][0]["samples"] == 41
+    e = rep["estimates"]["drag.force_coefficient"]
+    assert abs(e["value"] - cd) <= 0.1 * cd, (e, cd)
+    assert e["ci95_low"] <= cd <= e["ci95_high"], (e, cd)
 
 
 def test_recovers_perturbed_parameters(csv_report: dict) -> None:
@@ -378,6 +369,8 @@ def test_bad_logs_one_line_errors(runs: dict[str, Path], tmp_path: Path,
         write_tlog(shallow, {**dict(npz), "z": np.full(len(npz["t_s"]), 0.02)}, BASE)
     _one_line_error(capsys, ["identify", str(shallow), *args], "shallow.tlog",
                     "no usable segment", "at the surface")
+    _one_line_error(capsys, ["identify", str(runs["csv"]), *args, "--log-rate", "0"],
+                    "timeseries.csv", "log rate 0.0 Hz", "must be > 0")
     _one_line_error(capsys, ["identify", str(runs["tlog"]), *args, "--motors", "1", "2",
                              "3", "3"], "--motors 1 2 3 3", "4 different motors")
     _one_line_error(capsys, ["identify", str(runs["csv"]), "--preset", "physical", "--fit",
