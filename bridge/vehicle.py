@@ -52,7 +52,8 @@ def parse_channels(text: str) -> tuple[int, int, int, int]:
                                                                  for c in channels):
         raise BridgeError(f"--channels: {text!r}: need four distinct output channels "
                           "within 1..32, one per thruster")
-    return channels  # type: ignore[return-value]
+    first, second, third, fourth = channels
+    return first, second, third, fourth
 
 
 @lru_cache(maxsize=8)

@@ -276,6 +276,17 @@ def test_lost_frames_are_counted_and_stepped_one_period(link) -> None:
     assert lk.server.stats.lost == 7
 
 
+def test_a_new_frame_rate_changes_the_step_and_the_clock_goes_on(link) -> None:
+    """SIM_RATE_HZ changed while running: from then on each frame steps the new period; the
+    physics time carries on from where it was (SITL adds each timestamp difference)."""
+    lk = link()
+    fly(lk, SURGE, 10, rate=400)
+    faster = fly(lk, SURGE, 10, rate=1000, start=10)
+    assert [r["timestamp"] for r in faster] == pytest.approx(
+        [10 / 400 + (k + 1) / 1000 for k in range(10)], abs=1e-15, rel=0)
+    assert np.all(np.diff([r["timestamp"] for r in faster]) == pytest.approx(1e-3, abs=1e-15))
+
+
 def test_bad_datagrams_are_skipped_counted_and_not_answered(link) -> None:
     """A wrong magic, a short or long datagram, a frame rate of 0: no reply (the next reply
     on the socket is the good frame's), counted by reason, the server goes on."""
