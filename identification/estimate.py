@@ -206,9 +206,10 @@ def _guess(log: FlightLog, target: np.ndarray, k: int) -> np.ndarray:
     return np.r_[y, target[max(k - 1, 0)]]
 
 
-def _interval_function(step: ca.Function, M: int, n_theta: int) -> ca.Function:
-    """Phi(s0, U, H, theta) -> states at the M + 1 instants of one interval (14, M + 1)."""
-    sym = ca.SX if step.name() == "rk4" else ca.MX   # MX: a sub-stepped sample
+def _interval_function(step: ca.Function, M: int, n_theta: int, inline: bool) -> ca.Function:
+    """Phi(s0, U, H, theta) -> states at the M + 1 instants of one interval (14, M + 1):
+    ``step`` inlined into one SX expression, or called M times (MX)."""
+    sym = ca.SX if inline else ca.MX
     s0 = sym.sym("s0", N_STATE)
     U = sym.sym("U", 4, M)
     H = sym.sym("H", 1, M)
@@ -303,7 +304,9 @@ def _shooting(params: VehicleParams, fit: tuple[FitParameter, ...], M: int,
     theta = ca.SX.sym("theta", len(fit))
     n_sub = substeps(max(float(iv.h.max()) for iv in intervals))
     step = sample_step_function(SymbolicVehicle(params, fit, theta), len(fit), theta, n_sub)
-    return _interval_function(step, M, len(fit))
+    # one RK4 step per sample: inlined, the fastest to evaluate; sub-stepped samples stay
+    # calls (M x 50 steps inlined at 2 Hz took CasADi ~20 s to build the Hessian)
+    return _interval_function(step, M, len(fit), inline=n_sub == 1)
 
 
 def _assemble(logs: list[FlightLog], noise: list[np.ndarray], params: VehicleParams,

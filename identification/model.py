@@ -308,15 +308,9 @@ def sample_step_function(veh: SymbolicVehicle, n_theta: int, theta: ca.SX,
                          n_sub: int) -> ca.Function:
     """One log sample ``F(s, T_target, h, theta) -> s(t + h)``: ``n_sub`` RK4 steps of
     h / n_sub with the target held (h may be 0); choose ``n_sub`` by :func:`substeps` for
-    the longest interval of the log.
-
-    With one step it is the RK4 step itself (an SX function); with more, a CasADi
-    ``mapaccum`` loop over that step (an MX function), so the expression, and the time
-    CasADi takes to differentiate it, does not grow with ``n_sub``.
+    the longest interval of the log. An SX function, the steps inlined.
     """
     rk4 = rk4_step_function(veh, n_theta, theta)
-    if n_sub == 1:
-        return rk4
     s, u, h = ca.SX.sym("s", N_STATE), ca.SX.sym("u", 4), ca.SX.sym("h")
     x = s
     for _ in range(n_sub):
