@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 from wievle_ocp.controllers import controller_names  # noqa: E402
 from wievle_ocp.models.params import load_params  # noqa: E402
 from wievle_ocp.models.validation import InputError  # noqa: E402
-from wievle_ocp.studies import offnominal  # noqa: E402
+from wievle_ocp.studies import offnominal, verdicts  # noqa: E402
 
 from wievle_ocp import scenario_draws  # noqa: E402
 from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
@@ -225,9 +225,9 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
          and r["controller"] == c]) for c in mc_controllers}
         for cond in dict.fromkeys(r["condition"] for r in mc_rows if r["family"] == f)}
         for f in monte_carlo}
-    verdicts = [offnominal.verdict(f, monte_carlo[f]) for f in monte_carlo]
-    condition_verdicts = [{**offnominal.verdict(f, by_c), "condition": cond}
-                          for f, by_cond in conditions.items() for cond, by_c in by_cond.items()]
+    family_verdicts = [_verdict(f, None, mc_rows, mc_controllers).as_dict() for f in monte_carlo]
+    condition_verdicts = [_verdict(f, cond, mc_rows, mc_controllers).as_dict()
+                          for f, by_cond in conditions.items() for cond in by_cond]
     data = {
         "config": {"preset": preset, "quick": quick, "seed": seed, "runs": runs,
                    "controllers": list(controllers), "scenarios": list(scenarios),
@@ -239,7 +239,7 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
                   for r in rows},
         "monte_carlo": monte_carlo,
         "conditions": conditions,
-        "verdict": verdicts,
+        "verdict": family_verdicts,
         "condition_verdict": condition_verdicts,
         "runs": [{k: v for k, v in r.items() if k != "controller_ms_median"} for r in mc_rows],
     }
@@ -267,6 +267,16 @@ def write_report(out_dir: Path, quick: bool = False, jobs: int | None = None,
         paths.append(atomic_write_text(stage / "report.md", _markdown(
             rows, scenarios, controllers, quick, preset, data, timing, profile)))
     return [out_dir / p.name for p in paths]
+
+
+def _verdict(family: str, condition: str | None, mc_rows: Sequence[dict[str, Any]],
+             controllers: Sequence[str]) -> verdicts.Verdict:
+    """The verdict of a family's runs (or of one ``condition``'s), by the rules of
+    :mod:`wievle_ocp.studies.verdicts`."""
+    sel = [r for r in mc_rows if r["family"] == family
+           and (condition is None or r["condition"] == condition)]
+    return verdicts.verdict(family, [verdicts.Outcome.from_rows(
+        c, [r for r in sel if r["controller"] == c]) for c in controllers], condition)
 
 
 def _markdown(rows: list[dict[str, Any]], scenarios: tuple[str, ...],
@@ -398,20 +408,33 @@ def _verdict_lines(data: dict[str, Any]) -> list[str]:
     cfg = data["config"]
     lines = ["## Verdict: which controller where", "",
              f"{cfg['runs']} seeded runs per family and controller (seed {cfg['seed']}), "
-             "the same draws for every controller; best = most successful runs, then the "
-             "lowest 95th-percentile final position error; controllers the runs did not "
-             "separate are named as tied (`out of tolerance`: the DOF furthest outside its "
-             "tolerance at the end, per run, e.g. the yaw a dead thruster gives up).", "",
-             "| family | condition | best | runner-up | margin |", "|---|---|---|---|---|"]
+             "the same draws for every controller. Controllers are ranked on success only "
+             "when their 95 % Wilson intervals do not overlap, otherwise on the final "
+             f"position error (medians from {verdicts.MIN_PERCENTILE_RUNS} runs up; below, "
+             "every run of one against every run of the other; within "
+             f"{verdicts.TIE_ERROR_M * 1e3:g} mm or {100 * verdicts.TIE_ERROR_FRACTION:g} % "
+             "is a "
+             "tie); controllers the runs do not separate are tied, and when none succeeded "
+             "none is ranked (rules: docs/control.md, \"How a verdict is written\"; "
+             "`failed checks`: the checks of the success rule the runs failed).", "",
+             "| family | condition | verdict |", "|---|---|---|"]
     for v in data["verdict"]:
-        best = v["best"] if not v.get("tied") else " = ".join([v["best"], *v["tied"]])
-        lines.append(f"| {v['family']} | all | **{best}** | {v['runner_up'] or '-'} | "
-                     f"{v['margin']} |")
-        lines += [f"| {v['family']} | {cv['condition']} | {cv['best']} | "
-                  f"{cv['runner_up'] or '-'} | {cv['margin']} |"
+        lines.append(f"| {v['family']} | all | {v['text']} |")
+        lines += [f"| {v['family']} | {cv['condition']} | {cv['text']} |"
                   for cv in data["condition_verdict"] if cv["family"] == v["family"]]
     lines.append("")
     return lines
+
+
+def _metric_cell(data: dict[str, Any], family: str, controller: str, key: str,
+                 few: bool) -> str:
+    """A Monte Carlo table cell: median / 95th percentile, or with ``few`` runs the runs
+    themselves (percentiles of 2 runs would be the worse run twice)."""
+    if not few:
+        s = data["monte_carlo"][family][controller]
+        return f"{_fmt(s[key + '_p50'])} / {_fmt(s[key + '_p95'])}"
+    return ", ".join(_fmt(r.get(key)) for r in data["runs"] if r["family"] == family
+                     and r["controller"] == controller and "error" not in r) or "-"
 
 
 def _monte_carlo_lines(data: dict[str, Any], timing: dict[str, Any]) -> list[str]:
@@ -428,28 +451,36 @@ def _monte_carlo_lines(data: dict[str, Any], timing: dict[str, Any]) -> list[str
             "max depth dev [m]", "wall violation [m]", "energy [J]", "saturation",
             "overruns", "out of tolerance (runs)", "ctrl ms p50 / p95")
 
-    def pair(s: dict[str, Any], key: str) -> str:
-        return f"{_fmt(s[key + '_p50'])} / {_fmt(s[key + '_p95'])}"
-
     for family, by_c in data["monte_carlo"].items():
-        lines += [f"### {family}", "", "Each metric: median / 95th percentile over the runs.",
+        few = min(s["runs"] for s in by_c.values()) < verdicts.MIN_PERCENTILE_RUNS
+        lines += [f"### {family}", "",
+                  f"Each metric: the runs themselves (fewer than {verdicts.MIN_PERCENTILE_RUNS}"
+                  " runs: no percentiles)." if few else
+                  "Each metric: median / 95th percentile over the runs.",
+                  "Success: the rate of the runs, with its 95 % Wilson interval.",
                   "", "| controller | " + " | ".join(cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for c, s in by_c.items():
             gave = ", ".join(f"{k} {v}" for k, v in sorted(s["gave_up"].items())) or "-"
             err = f" ({s['errors']} raised)" if s["errors"] else ""
+            low, high = s["success_rate_ci95"]
             t = ms.get(c)
             lines.append(
-                f"| {c} | {percent(s['success_rate'])} of {s['runs']}{err} | "
-                + " | ".join(pair(s, k) for k in offnominal.SUMMARY_METRICS)
+                f"| {c} | {s['successes']} of {s['runs']}{err}: {percent(s['success_rate'])} "
+                f"({percent(low)}-{percent(high)}) | "
+                + " | ".join(_metric_cell(data, family, c, k, few)
+                             for k in offnominal.SUMMARY_METRICS)
                 + f" | {gave} | "
                 + ("-" if t is None else f"{_fmt(t['p50'])} / {_fmt(t['p95'])}") + " |")
         nav = [(c, s) for c, s in by_c.items() if "navigation_error_m_p50" in s]
         if nav:
-            lines += ["", "On the estimate: final navigation error (estimate vs truth) p50 "
-                      + ", ".join(f"{c} {_fmt(s['navigation_error_m_p50'])} m" for c, s in nav)
-                      + "; final error of the estimate vs the target p50 "
-                      + ", ".join(f"{c} {_fmt(s['estimate_error_m_p50'])} m" for c, s in nav)
+            lines += ["", "On the estimate (" + ("runs" if few else "median / 95th percentile")
+                      + "): final navigation error (estimate vs truth) "
+                      + ", ".join(f"{c} {_metric_cell(data, family, c, 'navigation_error_m', few)}"
+                                  " m" for c, _ in nav)
+                      + "; final error of the estimate vs the target "
+                      + ", ".join(f"{c} {_metric_cell(data, family, c, 'estimate_error_m', few)}"
+                                  " m" for c, _ in nav)
                       + " (what the controller itself achieved)."]
         runs = [r for r in data["runs"] if r["family"] == family]
         targets = list(dict.fromkeys(r["target"] for r in runs))
@@ -566,7 +597,8 @@ def _case_name(c: dict[str, Any]) -> str:
 def index_headlines(folder: Path) -> list[str]:
     """The report's lines in ``results/index.md``, from its report.json: cases and
     failures, final position errors, the deepest wall violation, the Monte Carlo success
-    rates and the verdict table (when the study ran them)."""
+    rates and each family's verdict as report.json words it, ties and all (when the study
+    ran them)."""
     data = load_json(folder / "report.json")
     cases = [v for v in data.get("cases", {}).values()
              if isinstance(v, dict) and "scenario" in v and "controller" in v]
@@ -594,12 +626,7 @@ def index_headlines(folder: Path) -> list[str]:
                      f"(< {WALL_CLEAR_M} m); deepest {prose_number(deepest)} m (`{where}`).")
     if data.get("monte_carlo"):
         lines.append(_monte_carlo_headline(data["monte_carlo"]))
-    if data.get("verdict"):
-        lines += ["", "| family | best | runner-up | margin |", "|---|---|---|---|"]
-        for v in data["verdict"]:
-            best, runner_up, margin = v["best"], v.get("runner_up") or "-", v["margin"]
-            margin = prose_number(margin) if isinstance(margin, float) else margin
-            lines.append(f"| {v['family']} | {best} | {runner_up} | {margin} |")
+    lines += [f"- Verdict `{v['family']}`: {v['text']}." for v in data.get("verdict", [])]
     return lines or ["No cases in report.json."]
 
 

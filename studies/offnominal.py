@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 from wievle_ocp.models.rotations import wrap_angle
+from wievle_ocp.studies.verdicts import wilson_interval
 
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.scenario import scenario_from_dict
@@ -35,9 +36,6 @@ SUCCESS_POSITION_M = 0.1
 SUCCESS_YAW_DEG = 2.0
 SUCCESS_DEPTH_M = 0.5
 SUCCESS_WALL_M = 0.01
-# final errors closer than this are a tie: 1 mm, or 5 % of the larger
-TIE_ERROR_M = 1e-3
-TIE_ERROR_FRACTION = 0.05
 PROFILE_SCENARIO = "pose-fig35"
 PROFILE_DURATION_S = 15.0
 # the per-run metrics summarised by their median and 95th percentile
@@ -149,16 +147,20 @@ def _percentile(values: Sequence[float | None], q: float) -> float | None:
 
 def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Per-controller statistics of one family's rows (deterministic numbers only: the
-    controller's wall time goes to ``timing.json``)."""
+    controller's wall time goes to ``timing.json``); the success rate with its 95 % Wilson
+    interval ``success_rate_ci95`` = [low, high]."""
     done = [r for r in rows if "error" not in r]
     gave_up: dict[str, int] = {}
     for r in done:
         if r["gave_up"]:
             gave_up[r["gave_up"]] = gave_up.get(r["gave_up"], 0) + 1
+    successes = sum(bool(r["success"]) for r in rows)
     out: dict[str, Any] = {
         "runs": len(rows),
         "errors": len(rows) - len(done),
-        "success_rate": sum(bool(r["success"]) for r in rows) / len(rows) if rows else 0.0,
+        "successes": successes,
+        "success_rate": successes / len(rows) if rows else 0.0,
+        "success_rate_ci95": list(wilson_interval(successes, len(rows))) if rows else None,
         "gave_up": gave_up,
     }
     metrics = list(SUMMARY_METRICS)
@@ -168,47 +170,4 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         values = [r[key] for r in done]
         out[f"{key}_p50"] = _percentile(values, 50)
         out[f"{key}_p95"] = _percentile(values, 95)
-    return out
-
-
-def _rank_key(s: Mapping[str, Any]) -> tuple[float, float]:
-    p95 = s["final_error_m_p95"]
-    return (-s["success_rate"], math.inf if p95 is None else p95)
-
-
-def _beats(a: Mapping[str, Any], b: Mapping[str, Any]) -> str | None:
-    """How ``a`` beats ``b`` (the margin's text), or None when they are tied."""
-    rate_a, rate_b = a["success_rate"] * 100, b["success_rate"] * 100
-    err_a, err_b = a["final_error_m_p95"], b["final_error_m_p95"]
-    if rate_a != rate_b:
-        return f"success {rate_a:.0f} % vs {rate_b:.0f} % (+{rate_a - rate_b:.0f} points)"
-    if err_a is not None and (err_b is None or err_b - err_a > max(
-            TIE_ERROR_M, TIE_ERROR_FRACTION * err_b)):
-        worse = "never settled" if err_b is None else f"{err_b:.3g} m"
-        return f"same success ({rate_a:.0f} %); final error p95 {err_a:.3g} m vs {worse}"
-    return None
-
-
-def verdict(family: str, stats: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """The best controller of a family and by how much: most successes, then the lowest
-    95th-percentile final error; the margin is said in the measure that separated them.
-
-    Controllers within ``TIE_ERROR_M`` / ``TIE_ERROR_FRACTION`` of the best with the same
-    success rate are listed in ``tied`` (the run did not separate them); ``runner_up`` is
-    the best of the others, and the margin says both.
-    """
-    ranked = sorted(stats, key=lambda c: (_rank_key(stats[c]), c))
-    best = ranked[0]
-    tied = [c for c in ranked[1:] if _beats(stats[best], stats[c]) is None]
-    others = [c for c in ranked[1:] if c not in tied]
-    runner = others[0] if others else None
-    out: dict[str, Any] = {"family": family, "best": best, "runner_up": runner, "tied": tied}
-    parts = []
-    if tied:
-        rate = stats[best]["success_rate"] * 100
-        parts.append(f"tied with {', '.join(tied)} (success {rate:.0f} %, final error p95 "
-                     f"within {TIE_ERROR_M * 1e3:.0f} mm or {TIE_ERROR_FRACTION:.0%})")
-    if runner is not None:
-        parts.append(_beats(stats[best], stats[runner]))
-    out["margin"] = "; ahead of the runner-up: ".join(parts) if parts else "only controller"
     return out

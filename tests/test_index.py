@@ -61,8 +61,10 @@ def _results(root):
                         "nmpc": {"runs": 20, "success_rate": 1.0}},
             "fault": {"pid": {"runs": 10, "success_rate": 0.4},
                       "nmpc": {"runs": 10, "success_rate": 0.9}}},
-        "verdict": [{"family": "current", "best": "nmpc", "runner_up": "pid", "margin": 0.25},
-                    {"family": "fault", "best": "nmpc", "runner_up": "pid", "margin": "50 %"}]})
+        "verdict": [{"family": "current", "outcome": "tied", "leaders": ["nmpc", "pid"],
+                     "text": "tied: nmpc, pid (the runs do not separate them)"},
+                    {"family": "fault", "outcome": "ahead", "leaders": ["nmpc"],
+                     "text": "nmpc ahead of pid: 90 % against 40 % success (10 runs each)"}]})
     _put(root / "control-physical" / "report.md", "# PID vs MPC (physical)\n")
     _put(root / "control-physical" / "report.json", '{"fig35/pid": {"scenario": ')   # cut off
     _put(root / "ekf" / "report.md", "# EKF study\n")
@@ -123,8 +125,8 @@ def test_index_sections_links_and_headlines(tmp_path):
         "- Walls: 1 of 2 cases kept the hull out (< 0.02 m); deepest 2.5 m (`corridor/pid`).",
         "- Monte Carlo: 2 families x 2 controllers, 60 runs; success rate from 40 % "
         "(`fault/pid`) to 100 % (`current/nmpc`).",
-        "| family | best | runner-up | margin |", "|---|---|---|---|",
-        "| current | nmpc | pid | 0.25 |", "| fault | nmpc | pid | 50 % |"]
+        "- Verdict `current`: tied: nmpc, pid (the runs do not separate them).",
+        "- Verdict `fault`: nmpc ahead of pid: 90 % against 40 % success (10 runs each)."]
     assert sections["ekf: EKF study"] == [
         "[ekf/report.md](ekf/report.md)",
         "- 4 Monte Carlo runs per configuration, 2 configurations, 1m15s on 2 processes.",
@@ -145,7 +147,7 @@ def test_index_says_what_is_missing_or_malformed(tmp_path):
     assert broken[1].startswith("No headline figures: the files of `control-physical/` are "
                                 "malformed (ValueError: report.json is not valid JSON")
     assert sections["control-odd: Odd"][1] == ("No headline figures: the files of "
-                                               "`control-odd/` are malformed (KeyError: 'best').")
+                                               "`control-odd/` are malformed (KeyError: 'text').")
     assert sections["extra: Extra report"] == [
         "[extra/report.md](extra/report.md)",
         "No headline figures: `extra/report.json` is missing."]

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import binomtest
 from wievle_ocp.models.params import load_params
 from wievle_ocp.studies import control, offnominal
 
@@ -57,24 +58,6 @@ def test_draws_are_seeded_and_shared_by_every_controller():
     sc = _scenario(flicker[0])
     assert sc.initial_state[2] == 0.0 and sc.reference_steps[0].value[2] == 0.0
     assert sc.reference_steps[1].at == scenario_draws.SURFACE_HOLD_S
-
-
-def test_verdict_names_the_measure_that_separated_the_controllers():
-    def s(rate, p95):
-        return {"success_rate": rate, "final_error_m_p95": p95}
-
-    v = offnominal.verdict("f", {"a": s(0.5, 0.01), "b": s(0.9, 0.2), "c": s(0.9, 0.05)})
-    assert (v["best"], v["runner_up"]) == ("c", "b")
-    assert v["margin"].startswith("same success (90 %); final error p95 0.05 m vs 0.2 m")
-    v = offnominal.verdict("f", {"a": s(0.5, 0.01), "b": s(0.9, 0.2)})
-    assert v["best"] == "b" and v["margin"] == "success 90 % vs 50 % (+40 points)"
-    v = offnominal.verdict("f", {"a": s(1.0, 1e-12), "b": s(1.0, 2e-8), "c": s(0.5, 0.0)})
-    assert (v["best"], v["tied"], v["runner_up"]) == ("a", ["b"], "c")
-    assert v["margin"].startswith("tied with b (success 100 %")
-    assert v["margin"].endswith("ahead of the runner-up: success 100 % vs 50 % (+50 points)")
-    assert offnominal.verdict("f", {"a": s(1.0, 0.04), "b": s(1.0, 0.1)})["tied"] == []
-    v = offnominal.verdict("f", {"a": s(1.0, 0.0), "b": s(1.0, 0.0)})
-    assert v["runner_up"] is None and v["margin"].startswith("tied with b")
 
 
 def test_a_case_that_raises_is_a_row_and_the_study_completes(tmp_path, monkeypatch):
@@ -138,11 +121,24 @@ def test_quick_study_every_family_and_dask_gives_the_same_report(tmp_path, monke
         assert (first / f"mc_{family}.png").stat().st_size > 10_000
         assert f"### {family}" in md
     assert [v["family"] for v in data["verdict"]] == list(scenario_draws.FAMILIES)
+    index_lines = control.index_headlines(first)          # what results/index.md prints
     for v in data["verdict"]:
-        assert {"family", "best", "runner_up", "margin"} <= set(v)
-        assert v["best"] in control.QUICK_CONTROLLERS and v["best"] != v["runner_up"]
-        assert v["runner_up"] not in v["tied"]
-        assert f"| {v['family']} | all | **{' = '.join([v['best'], *v['tied']])}** |" in md
+        family = v["family"]
+        for stats in data["monte_carlo"][family].values():
+            # the 95 % Wilson interval of the family's successes, against scipy's
+            ci = binomtest(stats["successes"], stats["runs"]).proportion_ci(method="wilson")
+            assert stats["success_rate_ci95"] == pytest.approx([ci.low, ci.high], abs=1e-12)
+        assert set(v["leaders"]) <= set(control.QUICK_CONTROLLERS)
+        assert v["runner_up"] not in v["leaders"]
+        # 2 runs cannot separate on success (their Wilson intervals always overlap)
+        assert v["measure"] != "success"
+        assert f"| {family} | all | {v['text']} |" in md
+        assert f"- Verdict `{family}`: {v['text']}." in index_lines
+        if v["outcome"] == "tied":
+            assert v["text"].startswith("tied: " + ", ".join(v["leaders"]))
+    # 2 runs: each metric is the runs themselves, no median / 95th percentile
+    assert md.count("Each metric: the runs themselves") == len(scenario_draws.FAMILIES)
+    assert "Each metric: median / 95th percentile" not in md
     # a dead thruster: the success rule waives yaw, so a success never failed on yaw
     assert all("yaw" not in r["failed_checks"] for r in data["runs"]
                if r["condition"].endswith("-h0") and "failed_checks" in r)
