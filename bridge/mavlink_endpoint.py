@@ -97,9 +97,10 @@ class MavlinkEndpoint:
             self.conn.close()
 
     def summary(self) -> str:
-        """One line: time, messages, commands, failsafes, late steps."""
+        """One line: time, messages, commands, failsafes, late steps (a slow start or a
+        machine too slow for the speed asked)."""
         s = self.standin.stats
         return (f"t = {self.standin.time_s:.3f} s, {s.received} messages in, {s.sent} out, "
                 f"{s.overrides} RC overrides, {s.manual_controls} MANUAL_CONTROL, "
-                f"{s.failsafes} pilot-input failsafes, {self.late_steps} steps behind the "
-                "wall clock")
+                f"{s.failsafes} pilot-input failsafes, {self.late_steps} steps more than one "
+                "loop period behind the wall clock")

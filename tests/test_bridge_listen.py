@@ -251,17 +251,22 @@ def test_disarmed_outputs_are_neutral_whatever_the_override(link) -> None:
     assert servo.servo5_raw == 0  # an output without a function is off
 
 
+def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Body FRD -> NED, ZYX: Rz(psi) Ry(theta) Rx(phi), built here (not the toolkit's)."""
+    c, s = math.cos, math.sin
+    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
+    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
+    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
 def state_at(msgs: list, t_ms: int) -> np.ndarray:
     """The 12-state the telemetry reports at ``t_ms``: LOCAL_POSITION_NED and ATTITUDE."""
     att = next(m for m in msgs if m.get_type() == "ATTITUDE" and m.time_boot_ms == t_ms)
     pos = next(m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"
                and m.time_boot_ms == t_ms)
     phi, theta, psi = att.roll, att.pitch, att.yaw
-    c, s = math.cos, math.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    nu = (rz @ ry @ rx).T @ np.array([pos.vx, pos.vy, pos.vz])
+    nu = rotation(phi, theta, psi).T @ np.array([pos.vx, pos.vy, pos.vz])
     return np.array([pos.x, pos.y, pos.z, phi, theta, psi, *nu,
                      att.rollspeed, att.pitchspeed, att.yawspeed])
 
@@ -269,8 +274,9 @@ def state_at(msgs: list, t_ms: int) -> np.ndarray:
 def test_armed_pass_through_override_flies_as_the_harness_and_times_out(link) -> None:
     """SERVOn_FUNCTION = RCINn, armed, a surge override: the pulses reach the thrusters
     unchanged and the vehicle moves as the harness flies the same thrusts from the state the
-    telemetry reports at the onset (float32 telemetry: the start state is known to ~1e-7
-    relative, which 2 s of the damped plant keep below 1e-5 m; 1e-4 m leaves margin). After
+    telemetry reports at the onset (float32 telemetry: the start state is known to ~6e-8
+    relative, 3e-7 m of the 5 m depth; 0.9 s of the damped plant kept it at 3.5e-7 m when
+    measured, so 1e-5 m leaves margin and still fails on a 1 us pulse error). After
     RC_OVERRIDE_TIME (set to 1 s) the outputs return to neutral while the vehicle stays armed;
     after FS_PILOT_TIMEOUT (3 s) the pilot-input failsafe (FS_PILOT_INPUT 2) disarms it."""
     c = link()
@@ -306,10 +312,10 @@ def test_armed_pass_through_override_flies_as_the_harness_and_times_out(link) ->
     for t, x in zip(oracle.t, oracle.x, strict=True):
         t_ms = t_on_ms + round(t * 1e3)
         if t_ms in positions:
-            np.testing.assert_allclose(positions[t_ms], x[0:3], atol=1e-4)
+            np.testing.assert_allclose(positions[t_ms], x[0:3], atol=1e-5)
             compared += 1
     assert compared > 0.9 * len(oracle.t)
-    assert oracle.x[-1][0] - oracle.x[0][0] > 0.05   # it did move ahead, by centimetres
+    assert oracle.x[-1][0] - oracle.x[0][0] > 0.3   # it did move ahead (0.47 m)
     # the pilot-input failsafe: disarmed FS_PILOT_TIMEOUT after the last input
     hb = c.recv("HEARTBEAT", until=lambda m: not armed(m), timeout=10)
     assert hb.system_status in (ID.MAV_STATE_STANDBY, ID.MAV_STATE_CRITICAL)
@@ -344,6 +350,40 @@ def test_manual_control_surge_moves_forward_through_the_mixer(link) -> None:
     servo = c.recv("SERVO_OUTPUT_RAW")
     servo = c.recv("SERVO_OUTPUT_RAW")
     assert [getattr(servo, f"servo{n}_raw") for n in range(1, 5)] == [1500] * 4
+
+
+def test_scaled_imu2_is_the_specific_force_of_the_reported_motion(link) -> None:
+    """Pushed ahead from rest (MANUAL_CONTROL x = 1000): SCALED_IMU2 reads R^T (dv/dt - g) in mG
+    (ArduPilot's 9.80665 m/s^2 per G) with dv/dt the central difference of the reported NED
+    velocity over +-5 ms (float32 velocities: < 1e-4 m/s^2 of error) and the gyro p, q, r in
+    mrad/s. Tolerance 1.5 mG: the 0.5 mG rounding of the integer fields plus the central
+    difference's error on the decaying acceleration (|d3v/dt3| dt^2 / 6, below 0.1 mG)."""
+    c = link()
+    for msg_id in (ID.MAVLINK_MSG_ID_ATTITUDE, ID.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                   ID.MAVLINK_MSG_ID_SCALED_IMU2):
+        c.interval(msg_id, 200.0)
+    assert c.command(ID.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    c.send("manual_control", 1, 1000, 0, 500, 0, 0)
+    msgs = c.collect(["ATTITUDE", "LOCAL_POSITION_NED", "SCALED_IMU2"], 1.0)
+    by = {kind: {m.time_boot_ms: m for m in msgs if m.get_type() == kind}
+          for kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SCALED_IMU2")}
+    g = scenario().vehicle_params().hydrostatics.g_m_s2
+    checked = 0
+    for t_ms, imu in by["SCALED_IMU2"].items():
+        pos = by["LOCAL_POSITION_NED"]
+        if t_ms - 5 not in pos or t_ms + 5 not in pos or t_ms not in by["ATTITUDE"]:
+            continue
+        before, after = pos[t_ms - 5], pos[t_ms + 5]
+        a = (np.array([after.vx, after.vy, after.vz])
+             - np.array([before.vx, before.vy, before.vz])) / 0.010
+        x = state_at(msgs, t_ms)
+        f = rotation(*x[3:6]).T @ (a - np.array([0.0, 0.0, g]))
+        np.testing.assert_allclose([imu.xacc, imu.yacc, imu.zacc], f / 9.80665 * 1e3, atol=1.5)
+        np.testing.assert_allclose([imu.xgyro, imu.ygyro, imu.zgyro], x[9:12] * 1e3, atol=0.5)
+        checked += 1
+    assert checked > 100
+    # it did accelerate, so this is more than -1 G at rest
+    assert max(m.xacc for m in by["SCALED_IMU2"].values()) > 20
 
 
 def test_a_tlog_recorded_by_the_client_reads_without_warnings(link, tmp_path) -> None:
