@@ -38,6 +38,7 @@ from wievle_ocp.bridge.autopilot_standin import AutopilotStandin  # noqa: E402
 from wievle_ocp.bridge.mavlink_endpoint import MavlinkEndpoint  # noqa: E402
 from wievle_ocp.bridge.vehicle import BridgeError, SitlVehicle  # noqa: E402
 from wievle_ocp.models.output_layer import thrust_curve  # noqa: E402
+from wievle_ocp.models.thrusters import thruster_geometry  # noqa: E402
 from wievle_ocp.vehicle_logs import read_log  # noqa: E402
 
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
@@ -326,7 +327,8 @@ def test_armed_pass_through_override_flies_as_the_harness_and_times_out(link) ->
 def test_manual_control_surge_moves_forward_through_the_mixer(link) -> None:
     """MANUAL_CONTROL x = 1000 (throttle 500 neutral): ArduSub's joystick mapping gives
     forward RC5 = 1500 + 0.4 x 0.5 x 1000 = 1700 us, i.e. half the forward reach; the
-    mixer's pulses give thrusters 1, 2 ahead and 3, 4 astern (the surge row of B4), and the
+    mixer's pulses give thrusters 1, 2 ahead and 3, 4 astern (the surge row of B4), half the
+    largest pure surge force the thrusters can give and nothing else, and the
     vehicle moves north at heading 0 without turning. With no more input, the pilot-input
     failsafe after FS_PILOT_TIMEOUT (set 1 s) disarms and the outputs go neutral."""
     c = link()
@@ -340,8 +342,15 @@ def test_manual_control_surge_moves_forward_through_the_mixer(link) -> None:
         end = c.recv("LOCAL_POSITION_NED")
         time.sleep(0.05)
     servo = c.recv("SERVO_OUTPUT_RAW")
-    t1, t2, t3, t4 = (getattr(servo, f"servo{n}_raw") for n in range(1, 5))
-    assert t1 == t2 > 1500 and t3 == t4 < 1500
+    pulses = np.array([getattr(servo, f"servo{n}_raw") for n in range(1, 5)], dtype=float)
+    assert pulses[0] == pulses[1] > 1500 and pulses[2] == pulses[3] < 1500
+    # half the surge reach: with Y = Z = N = 0 the B4 rows force T = (a, a, -a, -a), so
+    # X_max = 2 min(T_FWD, |T_REV|); the 1 us rounding of the pulses leaves < 0.1 N each
+    params = scenario().vehicle_params()
+    t = params.thrusters
+    wrench = thruster_geometry(params).B4 @ thrust_curve(params).thrust(pulses)
+    np.testing.assert_allclose(wrench, [0.5 * 2 * min(t.t_fwd_n, -t.t_rev_n), 0, 0, 0],
+                               atol=0.3)
     assert end.x - start.x > 0.5 and end.vx > 0.1
     assert abs(end.y - start.y) < 0.01 * (end.x - start.x)
     att = c.recv("ATTITUDE")
@@ -440,3 +449,32 @@ def test_bad_set_up_is_one_line() -> None:
         MavlinkEndpoint(AutopilotStandin(vehicle), "udpin:127.0.0.1:0", 0.0)
     with pytest.raises(BridgeError, match="--listen"):
         MavlinkEndpoint(AutopilotStandin(vehicle), "serial:/dev/null", 1.0)
+
+
+@pytest.mark.parametrize(("axes", "row", "sign"), [
+    ((0, 0, 1000, 0), 2, -1.0),     # throttle full up: heave force up (body z is down)
+    ((0, 0, 0, 0), 2, 1.0),         # throttle full down
+    ((0, 1000, 500, 0), 1, 1.0),    # lateral right: +Y
+    ((0, 0, 500, 1000), 3, 1.0),    # yaw right: +N (clockwise seen from above)
+    ((-1000, 0, 500, 0), 0, -1.0),  # backwards
+])
+def test_manual_control_axes_push_the_way_ardusub_pilots_expect(axes, row, sign) -> None:
+    """Without a socket: MANUAL_CONTROL (x, y, z, r) armed gives pulses whose wrench B4 T
+    points along the one axis asked, with the sign ArduSub's pilot expects; the other three
+    components stay at the pulses' 1 us rounding (< 0.5 N, N m)."""
+    sc = scenario()
+    params = sc.vehicle_params()
+    standin = AutopilotStandin(SitlVehicle(params, sc.initial_state))
+    link = ID.MAVLink(None, srcSystem=255, srcComponent=0)
+    standin.handle(link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                            0, 0, 0, 0, 0, 0))
+    x, y, z, r = axes
+    standin.handle(link.manual_control_encode(1, x, y, z, r, 0))
+    pulses = np.array(standin.outputs_us()[:4], dtype=float)
+    wrench = thruster_geometry(params).B4 @ thrust_curve(params).thrust(pulses)
+    assert sign * wrench[row] > 5.0 * (0.1 if row == 3 else 1.0)
+    others = np.delete(wrench, row)
+    np.testing.assert_allclose(others, 0.0, atol=0.5)
+    # a MANUAL_CONTROL aimed at another system changes nothing
+    standin.handle(link.manual_control_encode(2, 0, 0, 500, 0, 0))
+    assert standin.outputs_us()[:4] == pulses.astype(int).tolist()
