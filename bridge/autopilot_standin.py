@@ -26,7 +26,8 @@ where they were read (ArduPilot's repository):
   ``JS_GAIN_DEFAULT`` 0.5 (``ArduSub/Parameters.cpp``) and the throttle gain
   ``JS_THR_GAIN`` 1. Only messages whose ``target`` is this system are taken
   (``GCS_MAVLink_Sub.cpp``).
-- RC_CHANNELS_OVERRIDE: channels 1..18, 0 and UINT16_MAX "leave as is" (the message's
+- RC_CHANNELS_OVERRIDE: channels 1..18; UINT16_MAX leaves a channel as it is (and 0 on
+  chan9..18), 0 on chan1..8 and UINT16_MAX - 1 on chan9..18 release it (the message's
   definition); an override is used for ``RC_OVERRIDE_TIME`` (3 s default,
   ``libraries/RC_Channel/RC_Channels_VarInfo.h``) after the last one, then dropped.
 - Both messages refresh the pilot-input failsafe: after ``FS_PILOT_TIMEOUT`` (3 s) with
@@ -248,9 +249,14 @@ class AutopilotStandin:
             self.stats.overrides += 1
             for ch in range(1, 19):
                 pwm = getattr(msg, f"chan{ch}_raw")
-                # 0 and UINT16_MAX leave a channel as it is (chan9..18: 0 and UINT16_MAX-1
-                # release; both are left alone here)
-                if 0 < pwm < 0xFFFE:
+                # ArduPilot's handle_rc_channels_override: UINT16_MAX leaves a channel as it
+                # is (and 0 on chan9..18); 0 on chan1..8 and UINT16_MAX - 1 on chan9..18
+                # release it
+                if pwm == 0xFFFF or (ch > 8 and pwm == 0):
+                    continue
+                if pwm == 0 or (ch > 8 and pwm == 0xFFFE):
+                    self._overrides.pop(ch, None)
+                else:
                     self._overrides[ch] = _Override(int(pwm), now)
             self._pilot_input(now)
         elif kind == "MANUAL_CONTROL" and msg.target == self.system:

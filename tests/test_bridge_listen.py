@@ -478,3 +478,25 @@ def test_manual_control_axes_push_the_way_ardusub_pilots_expect(axes, row, sign)
     # a MANUAL_CONTROL aimed at another system changes nothing
     standin.handle(link.manual_control_encode(2, 0, 0, 500, 0, 0))
     assert standin.outputs_us()[:4] == pulses.astype(int).tolist()
+
+
+def test_rc_override_ignore_and_release_values_as_mavlink_defines() -> None:
+    """Without a socket: on pass-through outputs, 65535 leaves a channel as it was, 0 on
+    channels 1..8 releases it (neutral here: no RC receiver), and so does 65534 on 9..18,
+    where 0 leaves it alone."""
+    sc = scenario()
+    standin = AutopilotStandin(SitlVehicle(sc.vehicle_params(), sc.initial_state))
+    link = ID.MAVLink(None, srcSystem=255, srcComponent=0)
+    standin.params.update({"SERVO1_FUNCTION": 51, "SERVO2_FUNCTION": 52,
+                           "SERVO3_FUNCTION": 59, "SERVO4_FUNCTION": 60})  # RCIN1, 2, 9, 10
+    standin.handle(link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                            0, 0, 0, 0, 0, 0))
+
+    def override(ch1: int, ch2: int, ch9: int, ch10: int) -> list[int]:
+        chans = [65535] * 18
+        chans[0], chans[1], chans[8], chans[9] = ch1, ch2, ch9, ch10
+        standin.handle(link.rc_channels_override_encode(1, 1, *chans))
+        return standin.outputs_us()[:4]
+
+    assert override(1600, 1400, 1700, 1300) == [1600, 1400, 1700, 1300]
+    assert override(65535, 0, 0, 65534) == [1600, 1500, 1700, 1500]
