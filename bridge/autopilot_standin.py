@@ -31,14 +31,19 @@ where they were read (ArduPilot's repository):
   definition); an override is used for ``RC_OVERRIDE_TIME`` (3 s default,
   ``libraries/RC_Channel/RC_Channels_VarInfo.h``) after the last one, then dropped.
 - Both messages refresh the pilot-input failsafe: after ``FS_PILOT_TIMEOUT`` (3 s) with
-  neither, ArduSub sets neutral controls and, with ``FS_PILOT_INPUT`` = 2 (its default,
-  Disarm), disarms (``ArduSub/failsafe.cpp``, failsafe_pilot_input_check;
-  ``ArduSub/Parameters.cpp``).
+  neither, armed or not and once per loss, ArduSub reports "Lost manual control", sets
+  neutral controls (1500 us overrides on RC1..6, set_neutral_controls) and, with
+  ``FS_PILOT_INPUT`` = 2 (its default, Disarm), disarms; the failsafe shows as
+  MAV_STATE_CRITICAL until input returns (``ArduSub/failsafe.cpp``,
+  failsafe_pilot_input_check; ``ArduSub/Parameters.cpp``).
 - MAV_CMD_COMPONENT_ARM_DISARM (400): param1 1 arms, 0 disarms; COMMAND_ACK. Disarmed, the
-  motor outputs are the neutral pulse (1500 us: ArduSub's thrusters are bidirectional).
+  motor outputs are the neutral pulse (1500 us, ``MOT_SPIN_NEUTRAL`` of
+  ``libraries/AP_Motors/AP_Motors6DOF.cpp``: ArduSub's thrusters are bidirectional).
 - Outputs: ``SERVOn_FUNCTION`` 33..36 (Motor1..4) take the mixer's output; 51..66 (RCIN1..16)
   pass RC input k straight through (``libraries/SRV_Channel/SRV_Channel.h``), which is how a
-  companion drives single thrusters (ArduPilot issue 9796: no per-thruster command).
+  companion drives single thrusters (ArduPilot issue 9796: no per-thruster command). A
+  pass-through output does not go through the motors library, so it ignores arming: disarmed,
+  it still passes the override (the companion must provide the arming and failsafes).
 
 Simplified, and said so in docs/bridge.md:
 
@@ -51,7 +56,7 @@ Simplified, and said so in docs/bridge.md:
   down); yaw stick right is a positive (clockwise) yaw moment. MANUAL has no depth hold: the
   vehicle, heavy in water, sinks at neutral throttle, as it would in ArduSub's MANUAL.
 - A pass-through channel without a live override gives the neutral pulse (no RC receiver).
-- The pilot-input failsafe runs at each loop step (ArduSub: 50 Hz); it never re-arms.
+- The pilot-input failsafe runs at each loop step (ArduSub: 50 Hz).
 - Telemetry is the plant's true state (ArduSub's EKF output stands in as ideal): attitude and
   rates, LOCAL_POSITION_NED position and NED velocity, SCALED_IMU2 the accelerometer's
   specific force [mG] (:meth:`~wievle_ocp.bridge.vehicle.SitlVehicle.accel_body`) and the gyro
@@ -278,9 +283,6 @@ class AutopilotStandin:
     def _command(self, msg: mav.MAVLink_message) -> int:
         if msg.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = msg.param1 > 0.5
-            if arm and not self.armed:
-                self._last_pilot_s = self.time_s  # the failsafe counts from arming
-                self.pilot_failsafe = False
             self.armed = arm
             self.stats.events.append(f"{'armed' if arm else 'disarmed'} at {self.time_s:.3f} s")
             return mav.MAV_RESULT_ACCEPTED
@@ -328,22 +330,29 @@ class AutopilotStandin:
             if function in MOTOR_FUNCTIONS:
                 out.append(motors[function - 33])
             elif function in RCIN_FUNCTIONS:
-                pwm = self.rc_input(function - 50) if self.armed else None
+                pwm = self.rc_input(function - 50)  # armed or not, as in ArduSub
                 out.append(NEUTRAL_US if pwm is None else pwm)
             else:
                 out.append(0)
         return out
 
     def _check_pilot_input(self) -> None:
-        if (not self.armed or self.pilot_failsafe or self.params["FS_PILOT_INPUT"] == 0
-                or self.time_s - self._last_pilot_s < self.params["FS_PILOT_TIMEOUT"]):
+        """ArduSub's failsafe_pilot_input_check: armed or not, once per loss of input."""
+        if self.params["FS_PILOT_INPUT"] == 0:
+            self.pilot_failsafe = False
+            return
+        if self.pilot_failsafe or \
+                self.time_s - self._last_pilot_s < self.params["FS_PILOT_TIMEOUT"]:
             return
         self.pilot_failsafe = True
         self.stats.failsafes += 1
-        self._overrides.clear()  # set_neutral_controls()
         self.stats.events.append(f"lost manual control at {self.time_s:.3f} s")
-        if self.params["FS_PILOT_INPUT"] == 2:
+        # set_neutral_controls(): fresh 1500 us overrides on RC1..6
+        for ch in range(1, 7):
+            self._overrides[ch] = _Override(NEUTRAL_US, self.time_s)
+        if self.params["FS_PILOT_INPUT"] == 2 and self.armed:
             self.armed = False
+            self.stats.events.append(f"disarmed by the failsafe at {self.time_s:.3f} s")
 
     def tick(self) -> list[mav.MAVLink_message]:
         """One loop period: failsafe check, outputs, one plant step; the telemetry due."""

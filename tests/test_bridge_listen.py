@@ -173,12 +173,14 @@ def armed(hb: object) -> bool:
 
 def test_heartbeat_is_an_ardusub_in_manual_and_shows_arming(link) -> None:
     c = link()
-    hb = c.recv("HEARTBEAT")
+    c.send("manual_control", 1, 0, 0, 500, 0, 0)   # pilot input: no failsafe (CRITICAL)
+    hb = c.recv("HEARTBEAT", until=lambda m: m.system_status != ID.MAV_STATE_CRITICAL)
     assert (hb.type, hb.autopilot) == (ID.MAV_TYPE_SUBMARINE, ID.MAV_AUTOPILOT_ARDUPILOTMEGA)
     assert hb.custom_mode == 19 and mavutil.mode_mapping_sub[hb.custom_mode] == "MANUAL"
     assert hb.base_mode & ID.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not armed(hb)
     assert hb.system_status == ID.MAV_STATE_STANDBY
     assert c.command(ID.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ID.MAV_RESULT_ACCEPTED
+    c.send("manual_control", 1, 0, 0, 500, 0, 0)
     hb = c.recv("HEARTBEAT", until=armed)
     assert hb.system_status == ID.MAV_STATE_ACTIVE
     assert c.command(ID.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ID.MAV_RESULT_ACCEPTED
@@ -239,17 +241,22 @@ def test_set_message_interval_changes_the_attitude_rate_on_the_autopilot_clock(l
     assert not [m for m in quiet if m.get_type() == "ATTITUDE"]
 
 
-def test_disarmed_outputs_are_neutral_whatever_the_override(link) -> None:
+def test_disarmed_motors_are_neutral_but_pass_through_is_not_gated(link) -> None:
+    """Disarmed, Motor1..4 (SERVOn_FUNCTION 33..36) give 1500 us whatever the pilot asks.
+    An RCINn pass-through output is not the motors library's: ArduSub passes it disarmed
+    too, which is why the companion must do the arming on that path (the issue's fact)."""
     c = link()
-    for n in range(1, 5):
-        c.set_param(f"SERVO{n}_FUNCTION", 50 + n)  # RCINn pass-through
-    c.send("rc_channels_override", 1, 1, *SURGE, 0, 0, 0, 0)
-    servo = c.recv("SERVO_OUTPUT_RAW")
-    servo = c.recv("SERVO_OUTPUT_RAW")  # one after the override surely arrived
+    c.send("manual_control", 1, 1000, 1000, 1000, 1000, 0)
+    c.send("rc_channels_override", 1, 1, 1600, 1600, 1900, 1900, 1900, 1900, 0, 0)
+    c.recv("SERVO_OUTPUT_RAW")
+    servo = c.recv("SERVO_OUTPUT_RAW")  # one after the inputs surely arrived
     assert [getattr(servo, f"servo{n}_raw") for n in range(1, 5)] == [1500] * 4
-    c.set_param("SERVO1_FUNCTION", 33)
-    servo = c.recv("SERVO_OUTPUT_RAW", until=lambda m: m.servo1_raw == 1500)
     assert servo.servo5_raw == 0  # an output without a function is off
+    c.set_param("SERVO1_FUNCTION", 51)  # RCIN1
+    c.send("rc_channels_override", 1, 1, 1600, 65535, 65535, 65535, 65535, 65535, 65535,
+           65535)
+    servo = c.recv("SERVO_OUTPUT_RAW", until=lambda m: m.servo1_raw != 1500)
+    assert (servo.servo1_raw, servo.servo2_raw) == (1600, 1500)
 
 
 def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -317,9 +324,10 @@ def test_armed_pass_through_override_flies_as_the_harness_and_times_out(link) ->
             compared += 1
     assert compared > 0.9 * len(oracle.t)
     assert oracle.x[-1][0] - oracle.x[0][0] > 0.3   # it did move ahead (0.47 m)
-    # the pilot-input failsafe: disarmed FS_PILOT_TIMEOUT after the last input
+    # the pilot-input failsafe: disarmed FS_PILOT_TIMEOUT after the last input, and
+    # CRITICAL until input returns
     hb = c.recv("HEARTBEAT", until=lambda m: not armed(m), timeout=10)
-    assert hb.system_status in (ID.MAV_STATE_STANDBY, ID.MAV_STATE_CRITICAL)
+    assert hb.system_status == ID.MAV_STATE_CRITICAL
     last = c.recv("SERVO_OUTPUT_RAW")
     assert last.time_usec * 1e-6 >= t_on_ms * 1e-3 + 3.0 - LOOP_S
 
