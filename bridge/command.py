@@ -30,10 +30,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                       "docs/bridge.md")
     p.add_argument("--speed", type=float, default=1.0, help="--listen: simulated seconds "
                    "per wall-clock second (default 1, real time)")
-    p.add_argument("--port", type=int, default=9002, help="UDP port to listen on (default "
-                   "9002, where SITL sends)")
-    p.add_argument("--bind", default="127.0.0.1", help="IPv4 address to listen on (default "
-                   "127.0.0.1; 0.0.0.0 for a SITL on another machine)")
+    p.add_argument("--port", type=int, default=9002, help="--ardupilot-json: UDP port to "
+                   "listen on (default 9002, where SITL sends)")
+    p.add_argument("--bind", default="127.0.0.1", help="--ardupilot-json: IPv4 address to listen "
+                   "on (default 127.0.0.1; 0.0.0.0 for a SITL on another machine)")
     p.add_argument("--scenario", default="hover", help="built-in scenario name or scenario "
                    "TOML: the initial state a reset returns to, the current, the plant's "
                    "step (default hover: at rest at 5 m)")
