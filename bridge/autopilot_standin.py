@@ -24,7 +24,8 @@ where they were read (ArduPilot's repository):
   0.4 gain x, lateral RC6 = 1500 + 0.4 gain y, yaw RC4 = 1500 + 0.4 gain r, throttle RC3 =
   1500 + 0.8 gain (z - 500), each limited to 1100..1900; ``gain`` is the pilot gain,
   ``JS_GAIN_DEFAULT`` 0.5 (``ArduSub/Parameters.cpp``) and the throttle gain
-  ``JS_THR_GAIN`` 1. Only messages whose ``target`` is this system are taken
+  ``JS_THR_GAIN`` 1. Only messages whose ``target`` is this system are taken, and, as for
+  RC_CHANNELS_OVERRIDE, only from the system ``SYSID_MYGCS`` (255 by default)
   (``GCS_MAVLink_Sub.cpp``).
 - RC_CHANNELS_OVERRIDE: channels 1..18; UINT16_MAX leaves a channel as it is (and 0 on
   chan9..18), 0 on chan1..8 and UINT16_MAX - 1 on chan9..18 release it (the message's
@@ -122,6 +123,7 @@ def standin_parameters(vehicle: SitlVehicle) -> dict[str, float]:
         "FS_PILOT_TIMEOUT": 3.0,     # s
         "RC_OVERRIDE_TIME": 3.0,     # s
         "JS_GAIN_DEFAULT": JS_GAIN,
+        "SYSID_MYGCS": 255.0,
         "BARO_PRIMARY": 1.0,         # the Bar30, SCALED_PRESSURE2
         "BARO2_GND_PRESS": ASSUMED_GROUND_PRESSURE_PA,
         "BARO_SPEC_GRAV": rho_g / WATER_PA_PER_M,
@@ -250,6 +252,9 @@ class AutopilotStandin:
             else:
                 replies.append(self.mav.statustext_encode(
                     mav.MAV_SEVERITY_WARNING, f"stand-in: no parameter {name}".encode()[:50]))
+        elif kind in ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL") and \
+                msg.get_srcSystem() != self.params["SYSID_MYGCS"]:
+            pass  # ArduSub takes pilot input only from its GCS
         elif kind == "RC_CHANNELS_OVERRIDE" and msg.target_system in (0, self.system):
             self.stats.overrides += 1
             for ch in range(1, 19):

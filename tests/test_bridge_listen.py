@@ -459,6 +459,12 @@ def test_bad_set_up_is_one_line() -> None:
         MavlinkEndpoint(AutopilotStandin(vehicle), "serial:/dev/null", 1.0)
 
 
+def feed(standin: AutopilotStandin, link: object, msg: object) -> list:
+    """Hand ``msg`` to the stand-in as it would arrive from ``link``'s system (packed and
+    parsed: the header carries the sender)."""
+    return standin.handle(ID.MAVLink(None).decode(bytearray(msg.pack(link))))
+
+
 @pytest.mark.parametrize(("axes", "row", "sign"), [
     ((0, 0, 1000, 0), 2, -1.0),     # throttle full up: heave force up (body z is down)
     ((0, 0, 0, 0), 2, 1.0),         # throttle full down
@@ -474,17 +480,17 @@ def test_manual_control_axes_push_the_way_ardusub_pilots_expect(axes, row, sign)
     params = sc.vehicle_params()
     standin = AutopilotStandin(SitlVehicle(params, sc.initial_state))
     link = ID.MAVLink(None, srcSystem=255, srcComponent=0)
-    standin.handle(link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
-                                            0, 0, 0, 0, 0, 0))
+    feed(standin, link, link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                 1, 0, 0, 0, 0, 0, 0))
     x, y, z, r = axes
-    standin.handle(link.manual_control_encode(1, x, y, z, r, 0))
+    feed(standin, link, link.manual_control_encode(1, x, y, z, r, 0))
     pulses = np.array(standin.outputs_us()[:4], dtype=float)
     wrench = thruster_geometry(params).B4 @ thrust_curve(params).thrust(pulses)
     assert sign * wrench[row] > 5.0 * (0.1 if row == 3 else 1.0)
     others = np.delete(wrench, row)
     np.testing.assert_allclose(others, 0.0, atol=0.5)
     # a MANUAL_CONTROL aimed at another system changes nothing
-    standin.handle(link.manual_control_encode(2, 0, 0, 500, 0, 0))
+    feed(standin, link, link.manual_control_encode(2, 0, 0, 500, 0, 0))
     assert standin.outputs_us()[:4] == pulses.astype(int).tolist()
 
 
@@ -497,14 +503,19 @@ def test_rc_override_ignore_and_release_values_as_mavlink_defines() -> None:
     link = ID.MAVLink(None, srcSystem=255, srcComponent=0)
     standin.params.update({"SERVO1_FUNCTION": 51, "SERVO2_FUNCTION": 52,
                            "SERVO3_FUNCTION": 59, "SERVO4_FUNCTION": 60})  # RCIN1, 2, 9, 10
-    standin.handle(link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
-                                            0, 0, 0, 0, 0, 0))
+    feed(standin, link, link.command_long_encode(1, 1, ID.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                 1, 0, 0, 0, 0, 0, 0))
 
     def override(ch1: int, ch2: int, ch9: int, ch10: int) -> list[int]:
         chans = [65535] * 18
         chans[0], chans[1], chans[8], chans[9] = ch1, ch2, ch9, ch10
-        standin.handle(link.rc_channels_override_encode(1, 1, *chans))
+        feed(standin, link, link.rc_channels_override_encode(1, 1, *chans))
         return standin.outputs_us()[:4]
 
     assert override(1600, 1400, 1700, 1300) == [1600, 1400, 1700, 1300]
     assert override(65535, 0, 0, 65534) == [1600, 1500, 1700, 1500]
+    # from a system other than SYSID_MYGCS (255): ignored, as ArduSub ignores it
+    other = ID.MAVLink(None, srcSystem=200, srcComponent=0)
+    feed(standin, other, other.rc_channels_override_encode(1, 1, *([1900] * 18)))
+    feed(standin, other, other.manual_control_encode(1, 1000, 0, 500, 0, 0))
+    assert standin.outputs_us()[:4] == [1600, 1500, 1700, 1500]
