@@ -338,17 +338,17 @@ def test_manual_control_surge_moves_forward_through_the_mixer(link) -> None:
     mixer's pulses give thrusters 1, 2 ahead and 3, 4 astern (the surge row of B4), half the
     largest pure surge force the thrusters can give and nothing else, and the
     vehicle moves north at heading 0 without turning. With no more input, the pilot-input
-    failsafe after FS_PILOT_TIMEOUT (set 1 s) disarms and the outputs go neutral."""
+    failsafe after FS_PILOT_TIMEOUT (3 s) disarms and the outputs go neutral."""
     c = link()
-    c.set_param("FS_PILOT_TIMEOUT", 1.0)
     c.interval(ID.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
     assert c.command(ID.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     start = c.recv("LOCAL_POSITION_NED")
-    end = None
-    for _ in range(30):   # 30 inputs at 0.05 s wall = 0.5 s sim apart: inside the timeout
+    end = start
+    while end.time_boot_ms < start.time_boot_ms + 2000:
+        # one input per position report, 50 ms of autopilot time apart: paced by the
+        # autopilot's clock, far inside the 3 s timeout whatever the machine's load
         c.send("manual_control", 1, 1000, 0, 500, 0, 0)
         end = c.recv("LOCAL_POSITION_NED")
-        time.sleep(0.05)
     servo = c.recv("SERVO_OUTPUT_RAW")
     pulses = np.array([getattr(servo, f"servo{n}_raw") for n in range(1, 5)], dtype=float)
     assert pulses[0] == pulses[1] > 1500 and pulses[2] == pulses[3] < 1500
@@ -377,18 +377,24 @@ def test_scaled_imu2_is_the_specific_force_of_the_reported_motion(link) -> None:
     difference's error on the decaying acceleration (|d3v/dt3| dt^2 / 6, below 0.1 mG)."""
     c = link()
     for msg_id in (ID.MAVLINK_MSG_ID_ATTITUDE, ID.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                   ID.MAVLINK_MSG_ID_SCALED_IMU2):
+                   ID.MAVLINK_MSG_ID_SCALED_IMU2, ID.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW):
         c.interval(msg_id, 200.0)
     assert c.command(ID.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     c.send("manual_control", 1, 1000, 0, 500, 0, 0)
-    msgs = c.collect(["ATTITUDE", "LOCAL_POSITION_NED", "SCALED_IMU2"], 1.0)
+    msgs = c.collect(["ATTITUDE", "LOCAL_POSITION_NED", "SCALED_IMU2", "SERVO_OUTPUT_RAW"],
+                     1.0)
+    # where the pulses step, the thrust lag kinks the acceleration (a jerk step of
+    # ~ dT / (tau m)); a central difference across it is off by up to jerk dt / 4: skip it
+    servo = {round(m.time_usec / 1000): m.servo1_raw for m in msgs
+             if m.get_type() == "SERVO_OUTPUT_RAW"}
     by = {kind: {m.time_boot_ms: m for m in msgs if m.get_type() == kind}
           for kind in ("ATTITUDE", "LOCAL_POSITION_NED", "SCALED_IMU2")}
     g = scenario().vehicle_params().hydrostatics.g_m_s2
     checked = 0
     for t_ms, imu in by["SCALED_IMU2"].items():
         pos = by["LOCAL_POSITION_NED"]
-        if t_ms - 5 not in pos or t_ms + 5 not in pos or t_ms not in by["ATTITUDE"]:
+        if t_ms - 5 not in pos or t_ms + 5 not in pos or t_ms not in by["ATTITUDE"] or \
+                len({servo.get(t_ms + d) for d in (-5, 0, 5, 10)}) != 1:
             continue
         before, after = pos[t_ms - 5], pos[t_ms + 5]
         a = (np.array([after.vx, after.vy, after.vz])
