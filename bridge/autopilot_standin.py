@@ -54,8 +54,8 @@ Simplified, and said so in docs/bridge.md:
   alone (:func:`wievle_ocp.models.allocation.max_wrench`), and the preset's own box-constrained
   allocation (:class:`~wievle_ocp.models.allocation.ConstrainedAllocator`) turns the wrench into
   thrusts, the inverse thruster curve into pulses. Throttle up is a heave force up (body z is
-  down); yaw stick right is a positive (clockwise) yaw moment. MANUAL has no depth hold: the
-  vehicle, heavy in water, sinks at neutral throttle, as it would in ArduSub's MANUAL.
+  down); yaw stick right is a positive (clockwise) yaw moment. MANUAL has no depth hold: at
+  neutral throttle the vehicle goes where its buoyancy takes it, as in ArduSub's MANUAL.
 - A pass-through channel without a live override gives the neutral pulse (no RC receiver).
 - The pilot-input failsafe runs at each loop step (ArduSub: 50 Hz).
 - Telemetry is the plant's true state (ArduSub's EKF output stands in as ideal): attitude and
