@@ -40,6 +40,9 @@ from wievle_ocp.identification.logs import (  # noqa: E402
 from wievle_ocp.identification.model import parse_fit, with_values  # noqa: E402
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
 
+from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
+from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.toml_text import toml_value  # noqa: E402
 
 _SECTIONS = ("hull", "mass", "hydrostatics", "drag", "thrusters")
@@ -132,9 +135,7 @@ def plot_validation(path: Path, log: FlightLog, pred_fit: np.ndarray,
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -159,26 +160,28 @@ def run(args: argparse.Namespace) -> int:
                    IdentifySettings(steps_per_interval=args.interval_steps))
     fitted = with_values(params, fit, est.value)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     validation = None
     if args.validate:
         vlog, _ = load(args.validate, len(args.logs))
         pred_fit, pred_pre = replay(vlog, fitted), replay(vlog, params)
         validation = {"fitted": rms_by_channel(pred_fit, vlog.y),
                       "preset": rms_by_channel(pred_pre, vlog.y)}
-        plot_validation(out / "validation.png", vlog, pred_fit, pred_pre, validation["fitted"])
     rep = report_dict(est, validation, logs)
     rep["settings"] = {"preset": args.preset, "source": args.source, "imu": args.imu,
                        "motors": args.motors, "log_rate_hz": args.log_rate,
                        "add_noise": args.add_noise,
                        **asdict(IdentifySettings(steps_per_interval=args.interval_steps))}
-    (out / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
-    (out / "report.md").write_text(report_md(rep))
     header = (f"Fitted by wievle identify from {', '.join(args.logs)} on preset "
               f"{args.preset}:\n" + "\n".join(
                   f"{p.name} = {v:.6g} (preset {p.initial:.6g})"
                   for p, v in zip(fit, est.value, strict=True)))
-    (out / "fitted.toml").write_text(params_toml(fitted, header))
+    with atomic_directory(out) as stage:   # the folder is this run's whole, or the last one's
+        atomic_write_text(stage / "report.json", json.dumps(with_version(rep), indent=2) + "\n")
+        atomic_write_text(stage / "report.md", report_md(rep))
+        atomic_write_text(stage / "fitted.toml", params_toml(fitted, header))
+        if validation is not None:
+            plot_validation(stage / "validation.png", vlog, pred_fit, pred_pre,
+                            validation["fitted"])
     for name, e in rep["estimates"].items():
         print(f"{name:40s} {e['value']:.6g}  95% [{e['ci95_low']:.6g}, {e['ci95_high']:.6g}]")
     print(f"unidentifiable: {', '.join(est.unidentifiable) or 'none'}")

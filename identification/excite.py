@@ -84,6 +84,7 @@ from wievle_ocp.models.params import VehicleParams, load_params
 from wievle_ocp.models.validation import InputError
 
 from wievle_ocp.atomic import atomic_directory, atomic_write_text
+from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
 from wievle_ocp.toml_text import toml_value
@@ -517,7 +518,8 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(stage / "excitation.toml", scenario_toml(raw, header))
         load_scenario(stage / "excitation.toml")   # what wievle sim will read
         atomic_write_text(stage / "excitation.csv", csv)
-        atomic_write_text(stage / "expected_ci.json", json.dumps(report, indent=2) + "\n")
+        atomic_write_text(stage / "expected_ci.json",
+                          json.dumps(with_version(report), indent=2) + "\n")
     first = math.nan if baseline["log_det"] is None else baseline["log_det"]
     amps = ", ".join(f"{a} {v:.3g} {u}" for a, v, u in zip(AXES, design.amplitude, AXIS_UNITS,
                                                            strict=True))

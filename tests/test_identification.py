@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import tomllib
 import warnings
+from importlib.metadata import version
 from pathlib import Path
 
 import casadi as ca
@@ -298,6 +299,32 @@ def test_outputs(csv_report: dict, runs: dict[str, Path]) -> None:
     rms, rms_pre = csv_report["validation_rms"], csv_report["validation_rms_preset"]
     assert rms["z"] < rms_pre["z"] and rms["u"] < rms_pre["u"]
     assert np.asarray(csv_report["correlation"]["matrix"]).shape == (len(TRUTH) + 1,) * 2
+    assert csv_report["version"]["wievle-ocp"] == version("wievle-ocp")
+    # written whole: the four files and nothing half-written beside them
+    assert sorted(p.name for p in out.iterdir()) == [
+        "fitted.toml", "report.json", "report.md", "validation.png"]
+    assert not list(out.parent.glob(".id-csv.*"))
+
+
+def test_a_failed_identify_leaves_the_previous_folder(runs: dict[str, Path],
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A write that fails half-way (report.md, after report.json) leaves the folder as the
+    last run left it: the results are written whole or not at all."""
+    import wievle_ocp.identification.command as command
+
+    def broken(rep: dict) -> str:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(command, "report_md", broken)
+    out = runs["dir"] / "id-kept"
+    out.mkdir()
+    (out / "report.json").write_text("{}\n")
+    with pytest.raises(OSError, match="disk full"):
+        main(["identify", str(runs["csv"]), "--preset", "physical", "--fit", "thrusters.lag_s",
+              "--out", str(out)])
+    assert [p.name for p in out.iterdir()] == ["report.json"]
+    assert (out / "report.json").read_text() == "{}\n"
+    assert not list(out.parent.glob(".id-kept.*"))
 
 
 def test_tlog_gives_the_csv_estimates(csv_report: dict, runs: dict[str, Path]) -> None:

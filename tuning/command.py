@@ -57,6 +57,7 @@ from wievle_ocp.tuning.space import (  # noqa: E402
 )
 
 from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario_draws import base_raw, draw_family  # noqa: E402
 
@@ -150,9 +151,7 @@ def plot_history(path: Path, history: list[dict[str, Any]], shipped: float) -> P
     ax.set_ylabel("mean cost over the tuning set")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def report_md(rep: dict[str, Any]) -> str:
