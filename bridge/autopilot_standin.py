@@ -76,13 +76,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
 from wievle_ocp.bridge.vehicle import SitlVehicle
 from wievle_ocp.models.allocation import ConstrainedAllocator, max_wrench
 from wievle_ocp.models.rotations import body_to_ned
 from wievle_ocp.models.thrusters import thruster_geometry
-from wievle_ocp.vehicle_logs.params import ASSUMED_GROUND_PRESSURE_PA, WATER_PA_PER_M
-
 from wievle_ocp.provenance import installed_version
+from wievle_ocp.vehicle_logs.params import ASSUMED_GROUND_PRESSURE_PA, WATER_PA_PER_M
 
 MODE_MANUAL = 19                # ArduSub's Mode::Number::MANUAL
 FRAME_CUSTOM = 7                # FRAME_CONFIG CUSTOM: the WIEVLE is none of ArduSub's frames

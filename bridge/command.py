@@ -46,7 +46,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from wievle_ocp.bridge.vehicle import SitlVehicle, parse_channels
-
     from wievle_ocp.scenario import load_scenario
 
     channels = parse_channels(args.channels)

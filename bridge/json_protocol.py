@@ -43,6 +43,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+
 from wievle_ocp.models.rotations import body_to_ned, wrap_angle
 
 MAGIC_16 = 18458

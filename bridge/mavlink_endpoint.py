@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 
 from pymavlink import mavutil
+
 from wievle_ocp.bridge.autopilot_standin import AutopilotStandin
 from wievle_ocp.bridge.vehicle import BridgeError
 

@@ -21,11 +21,11 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.models.dynamics import specific_force
 from wievle_ocp.models.output_layer import thrust_curve
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.validation import InputError
-
 from wievle_ocp.plant import PlantStepper
 
 DEFAULT_CHANNELS = (1, 2, 3, 4)  # ArduSub's SERVO1..4_FUNCTION = 33..36, Motor1..Motor4

@@ -44,6 +44,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.controllers.pid import PID, PIDGains
 from wievle_ocp.models.allocation import ConstrainedAllocator, torque2thrust_thesis
 from wievle_ocp.models.codegen import Evaluator

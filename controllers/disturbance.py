@@ -39,6 +39,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.controllers.prediction import (
     N_DISTURBANCE,
     N_THRUST,

@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.controllers.disturbance import observer_constants, observer_function
 from wievle_ocp.controllers.mpc_config import MPCConfig
 from wievle_ocp.controllers.native import ModelCode, NativeProblem, NativeStep, model_key

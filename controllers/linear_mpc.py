@@ -37,6 +37,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import solve_discrete_are
+
 from wievle_ocp.controllers.condensing import condense
 from wievle_ocp.controllers.horizon import N_THRUST, HorizonController
 from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config

@@ -23,6 +23,7 @@ import time
 
 import control
 import numpy as np
+
 from wievle_ocp.controllers.disturbance import DisturbanceObserver, body_disturbance
 from wievle_ocp.controllers.linear_mpc import error_state, hover_model
 from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config

@@ -88,6 +88,7 @@ import casadi as ca
 import numpy as np
 import osqp
 import scipy.sparse as sp
+
 from wievle_ocp.models.codegen import cache_dir
 from wievle_ocp.models.compile_cache import mark_used
 

@@ -69,6 +69,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+
 from wievle_ocp.controllers.horizon import N_THRUST, HorizonController
 from wievle_ocp.controllers.linear_mpc import (
     QPLayout,

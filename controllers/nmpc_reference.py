@@ -29,6 +29,7 @@ from functools import partial
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.controllers.linear_mpc import REF_DEPTH_MARGIN_M, riccati_terminal
 from wievle_ocp.controllers.mpc_config import MPCConfig
 from wievle_ocp.controllers.prediction import N_THRUST, rk4_substeps, shooting_map, velocity_bounds

@@ -27,6 +27,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.models.authority import attainable_wrench
 from wievle_ocp.models.dynamics import state_derivative
 from wievle_ocp.models.integrators import rk4_step

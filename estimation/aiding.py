@@ -35,6 +35,7 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
+
 from wievle_ocp.models.validation import InputError
 
 BODY_VELOCITY = (6, 7, 8)   # u, v, w in the 6-DOF state

@@ -114,6 +114,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.special import gammaincinv
+
 from wievle_ocp.estimation.aiding import BODY_VELOCITY
 from wievle_ocp.estimation.error_state import BA_, BC_, BD_, BG_, N_ERROR, P_, TH_, V_
 from wievle_ocp.estimation.geometry import (

@@ -14,6 +14,7 @@ CasADi call would cost more than the arithmetic itself.
 from __future__ import annotations
 
 import numpy as np
+
 from wievle_ocp.models.rotations import rot_z, skew
 
 _SMALL = 1e-9

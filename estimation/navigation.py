@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from wievle_ocp.estimation.ekf import (
     DEFAULT_TUNING,
     N_ERROR,

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from wievle_ocp.estimation.aiding import AIDING_SENSORS
 from wievle_ocp.estimation.sensors import SensorSpecs
 from wievle_ocp.models.rotations import wrap_angle

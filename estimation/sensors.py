@@ -55,6 +55,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
+
 from wievle_ocp.estimation.aiding import AIDING_SENSORS, AidingSensor, register
 from wievle_ocp.estimation.error_state import BC_, BD_, N_ERROR, TH_, V_
 from wievle_ocp.estimation.geometry import rot_exp, rot_log

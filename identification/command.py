@@ -20,6 +20,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
 from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs  # noqa: E402
 from wievle_ocp.identification.estimate import (  # noqa: E402
     Z95,
@@ -39,8 +41,6 @@ from wievle_ocp.identification.logs import (  # noqa: E402
 )
 from wievle_ocp.identification.model import parse_fit, with_values  # noqa: E402
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
-
-from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
 from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.toml_text import toml_value  # noqa: E402

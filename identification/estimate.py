@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.identification.flight_log import CHANNELS, FlightLog
 from wievle_ocp.identification.logs import SURFACE_MARGIN_M, segments
 from wievle_ocp.identification.model import (

@@ -63,6 +63,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
+
+from wievle_ocp.atomic import atomic_directory, atomic_write_text
 from wievle_ocp.controllers import controller_names
 from wievle_ocp.estimation.sensors import IMU_PRESETS, SensorSpecs
 from wievle_ocp.identification.estimate import (
@@ -82,8 +84,6 @@ from wievle_ocp.identification.logs import (
 from wievle_ocp.identification.model import parse_fit
 from wievle_ocp.models.params import VehicleParams, load_params
 from wievle_ocp.models.validation import InputError
-
-from wievle_ocp.atomic import atomic_directory, atomic_write_text
 from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from wievle_ocp.models.validation import InputError
 
 CHANNELS = ("z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")

@@ -36,6 +36,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.estimation.sensors import SensorSpecs
 from wievle_ocp.identification.flight_log import CHANNELS, FlightLog, LogError, clean
 from wievle_ocp.models.output_layer import OutputLayer

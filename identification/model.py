@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields, replace
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.models.dynamics import coriolis_from_mass
 from wievle_ocp.models.kinematics import euler_rate_matrix, rotation_matrix, skew
 from wievle_ocp.models.params import VehicleParams

@@ -41,12 +41,12 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.rotations import body_to_ned
-from wievle_ocp.vehicle_logs.params import WATER_PA_PER_M
-
 from wievle_ocp.provenance import installed_version
+from wievle_ocp.vehicle_logs.params import WATER_PA_PER_M
 
 SURFACE_PRESSURE_PA = 101325.0   # the simulated Bar30's ground pressure (BARO2_GND_PRESS)
 START_US = 1_700_000_000_000_000  # tlog arrival time of t = 0 (2023-11-14 22:13 UTC)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.identification.flight_log import FlightLog, clean
 from wievle_ocp.models.allocation import N_THRUSTERS
 from wievle_ocp.vehicle_logs import LogError, read_log

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm, null_space
+
 from wievle_ocp.models.dynamics import specific_force
 from wievle_ocp.models.linearise import LinearModel
 from wievle_ocp.models.params import VehicleParams

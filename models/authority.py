@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+
 from wievle_ocp.models.allocation import max_wrench
 from wievle_ocp.models.analysis import controllability
 from wievle_ocp.models.linearise import linearise

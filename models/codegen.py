@@ -30,6 +30,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.models.compile_cache import mark_used
 
 #: Optimisation flags. -O2 ran the 4-DOF shooting map no faster than -O1 (0.11 ms both)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
 from wievle_ocp.models.kinematics import euler_rate_matrix, rotation_matrix, skew
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.rotations import down_in_body

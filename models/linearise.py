@@ -13,6 +13,7 @@ import casadi as ca
 import control
 import numpy as np
 from scipy.linalg import expm
+
 from wievle_ocp.models.dynamics import (
     DOF4_IN_DOF6,
     STATE_NAMES_4DOF,

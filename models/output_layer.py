@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.models.params import VehicleParams
 
 DATA_DIR = Path(__file__).resolve().parent / "data"

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from wievle_ocp.models.rotations import skew
 from wievle_ocp.models.validation import Fields, InputError, did_you_mean, read_toml
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from wievle_ocp.models.params import ThrusterParams, VehicleParams
 
 # Rows of the 6-DOF wrench that the WIEVLE controls (surge, sway, heave, yaw).

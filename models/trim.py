@@ -16,6 +16,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
+
 from wievle_ocp.models.dynamics import state_derivative
 from wievle_ocp.models.params import VehicleParams
 from wievle_ocp.models.thrusters import thruster_geometry

@@ -33,20 +33,20 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from wievle_ocp.controllers import controller_names  # noqa: E402
-from wievle_ocp.models.params import load_params  # noqa: E402
-from wievle_ocp.models.validation import InputError  # noqa: E402
-from wievle_ocp.studies import offnominal, verdicts  # noqa: E402
 
 from wievle_ocp import scenario_draws  # noqa: E402
 from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
+from wievle_ocp.controllers import controller_names  # noqa: E402
 from wievle_ocp.executor import CaseFailure, run_cases  # noqa: E402
 from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
 from wievle_ocp.metrics import compute_metrics  # noqa: E402
+from wievle_ocp.models.params import load_params  # noqa: E402
+from wievle_ocp.models.validation import InputError  # noqa: E402
 from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402
 from wievle_ocp.scenario import load_scenario  # noqa: E402
 from wievle_ocp.simulate import simulate  # noqa: E402
+from wievle_ocp.studies import offnominal, verdicts  # noqa: E402
 
 SCENARIOS = ("pose-fig34", "pose-fig35", "pose-fig36", "translate-30m", "mpc-corridor",
              "mpc-current", "mpc-wall-start")

@@ -19,8 +19,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from wievle_ocp.atomic import atomic_write_text  # noqa: E402
 from wievle_ocp.estimation.aiding import AIDING_SENSORS  # noqa: E402
 from wievle_ocp.estimation.sensors import SUITES  # noqa: E402
+from wievle_ocp.index import ReportSummary, load_json  # noqa: E402
 from wievle_ocp.models.analysis import (  # noqa: E402
     RANK_RTOL,
     ControllabilityReport,
@@ -37,9 +40,6 @@ from wievle_ocp.models.linearise import (
 )
 from wievle_ocp.models.params import VehicleParams, load_params  # noqa: E402
 from wievle_ocp.models.trim import HOVER_DEPTH_M, trim  # noqa: E402
-
-from wievle_ocp.atomic import atomic_write_text  # noqa: E402
-from wievle_ocp.index import ReportSummary, load_json  # noqa: E402
 from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.provenance import VERSION_KEY, with_version  # noqa: E402
 

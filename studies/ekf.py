@@ -50,6 +50,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from wievle_ocp.atomic import atomic_write_text  # noqa: E402
 from wievle_ocp.estimation.aiding import AIDING_SENSORS  # noqa: E402
 from wievle_ocp.estimation.ekf import (  # noqa: E402
     DEFAULT_TUNING,
@@ -66,10 +68,8 @@ from wievle_ocp.estimation.sensors import (  # noqa: E402
     SensorRig,
     SensorSpecs,
 )
-from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
-
-from wievle_ocp.atomic import atomic_write_text  # noqa: E402
 from wievle_ocp.index import ReportSummary, load_json, percent, prose_number  # noqa: E402
+from wievle_ocp.models.rotations import wrap_angle  # noqa: E402
 from wievle_ocp.plots import save_figure  # noqa: E402
 from wievle_ocp.progress import Progress, format_duration  # noqa: E402
 from wievle_ocp.provenance import with_version  # noqa: E402

@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from wievle_ocp.studies import control, controllability, ekf
 
 from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.executor import CaseFailure, run_cases
@@ -22,6 +21,7 @@ from wievle_ocp.progress import format_duration
 from wievle_ocp.run_files import write_run
 from wievle_ocp.scenario import Scenario, load_scenario, scenario_names
 from wievle_ocp.simulate import simulate
+from wievle_ocp.studies import control, controllability, ekf
 
 #: Monte Carlo runs per family and controller of the control studies (``wievle study
 #: control`` runs 20; the main job stays within about 10 minutes on two cores).

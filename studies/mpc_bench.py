@@ -24,12 +24,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.controllers import LinearMPC, LQRController, NonlinearMPC
 from wievle_ocp.controllers.disturbance import DisturbanceObserver
 from wievle_ocp.controllers.mpc_config import MPCConfig, load_mpc_config
 from wievle_ocp.models.validation import InputError
-
-from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate

@@ -21,12 +21,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.controllers.mpc_config import load_mpc_config
 from wievle_ocp.controllers.nmpc import NonlinearMPC
 from wievle_ocp.controllers.nmpc_reference import ReferenceOCP, governed_reference, model_state
 from wievle_ocp.models.environment import Environment
-
-from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate

@@ -22,13 +22,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from wievle_ocp.models.rotations import wrap_angle
-from wievle_ocp.studies.verdicts import wilson_interval
 
 from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.scenario import scenario_from_dict
 from wievle_ocp.scenario_draws import SLOWDOWN, RunDraw, base_raw
 from wievle_ocp.simulate import simulate
+from wievle_ocp.studies.verdicts import wilson_interval
 
 QUICK_TARGETS = ("pose-fig34",)
 QUICK_DURATION_S = 30.0     # pose-fig34 settles in ~20 s; the quick study cuts its runs here

@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
+
+from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.controllers import HealthAware, TuningFiles, controller_names, make_controller
 from wievle_ocp.controllers.cascade import GAINS_DIR, check_gains_file
 from wievle_ocp.controllers.mpc_config import MPC_DIR, load_mpc_config
@@ -45,12 +47,10 @@ from wievle_ocp.estimation.ekf import N_ERROR
 from wievle_ocp.estimation.navigation import run_navigation
 from wievle_ocp.estimation.sensor_faults import SensorFault
 from wievle_ocp.estimation.sensors import SUITES, SensorSpecs
-from wievle_ocp.models.params import PRESET_DIR, load_params
-from wievle_ocp.models.validation import InputError
-
-from wievle_ocp.atomic import atomic_write_text
 from wievle_ocp.estimator import thrust_rate
 from wievle_ocp.executor import CaseFailure, run_cases
+from wievle_ocp.models.params import PRESET_DIR, load_params
+from wievle_ocp.models.validation import InputError
 from wievle_ocp.provenance import with_version
 from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate

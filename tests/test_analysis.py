@@ -9,6 +9,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
+
 from wievle_ocp.models import dynamics, load_params
 from wievle_ocp.models.analysis import controllability, gramian, imu_output_matrix, observability
 from wievle_ocp.models.authority import attainable_wrench, steady_speed, yaw_authority_sweep

@@ -7,6 +7,9 @@ import warnings
 from pathlib import Path
 
 import pytest
+
+from wievle_ocp.cli import main
+from wievle_ocp.compute import compute_model
 from wievle_ocp.controllers import TuningFiles, make_controller
 from wievle_ocp.controllers.cascade import GainsError, load_pid_gains
 from wievle_ocp.controllers.mpc_config import (
@@ -19,11 +22,8 @@ from wievle_ocp.estimation.config import estimator_config
 from wievle_ocp.models.environment import environment_from_dict
 from wievle_ocp.models.params import PRESET_DIR, ParameterError, load_params
 from wievle_ocp.models.validation import InputError
-from wievle_ocp.studies.control import ProfileError
-
-from wievle_ocp.cli import main
-from wievle_ocp.compute import compute_model
 from wievle_ocp.scenario import ScenarioError, looks_like_radians, scenario_from_dict
+from wievle_ocp.studies.control import ProfileError
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESET = (PRESET_DIR / "thesis.toml").read_text()

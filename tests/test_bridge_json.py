@@ -33,10 +33,10 @@ from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 import pytest
+
 from wievle_ocp.bridge.ardupilot_json import JsonPhysicsServer
 from wievle_ocp.bridge.vehicle import BridgeError, SitlVehicle
 from wievle_ocp.models.output_layer import thrust_curve
-
 from wievle_ocp.scenario import Scenario, scenario_from_dict, thrust_level
 from wievle_ocp.simulate import simulate
 

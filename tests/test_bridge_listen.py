@@ -34,15 +34,15 @@ import pytest
 
 os.environ["MAVLINK20"] = "1"  # ArduSub's wire protocol, before pymavlink loads a dialect
 from pymavlink import mavutil  # noqa: E402
+
 from wievle_ocp.bridge.autopilot_standin import AutopilotStandin  # noqa: E402
 from wievle_ocp.bridge.mavlink_endpoint import MavlinkEndpoint  # noqa: E402
 from wievle_ocp.bridge.vehicle import BridgeError, SitlVehicle  # noqa: E402
 from wievle_ocp.models.output_layer import thrust_curve  # noqa: E402
 from wievle_ocp.models.thrusters import thruster_geometry  # noqa: E402
-from wievle_ocp.vehicle_logs import read_log  # noqa: E402
-
 from wievle_ocp.scenario import Scenario, scenario_from_dict  # noqa: E402
 from wievle_ocp.simulate import simulate  # noqa: E402
+from wievle_ocp.vehicle_logs import read_log  # noqa: E402
 
 SPEED = 10.0                            # simulated s per wall s
 SURGE = (1700, 1700, 1300, 1300)        # thrusters 1, 2 ahead, 3, 4 astern (B4's surge row)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from wievle_ocp.controllers.native import (
     CFLAGS,
     WARNINGS,
@@ -25,9 +26,8 @@ from wievle_ocp.controllers.native import (
     compiler,
     run_compiler,
 )
-from wievle_ocp.models.trim import HOVER_DEPTH_M
-
 from wievle_ocp.export import ExportRequest, build_controller
+from wievle_ocp.models.trim import HOVER_DEPTH_M
 
 TOL_N = 1e-6
 AHEAD = np.array([2.0, 1.0, HOVER_DEPTH_M + 0.5, 0.4])

@@ -4,10 +4,10 @@ import importlib.metadata
 import json
 
 import pytest
-from wievle_ocp.studies.control import run_case
 
 from wievle_ocp.cli import main
 from wievle_ocp.scenario import scenario_names
+from wievle_ocp.studies.control import run_case
 
 GOOD = """\
 name = "cli-test"

@@ -7,10 +7,10 @@ import time
 import casadi as ca
 import numpy as np
 import pytest
-from wievle_ocp.models import compile_cache
-from wievle_ocp.models.codegen import compiled
 
 from wievle_ocp.cli import main
+from wievle_ocp.models import compile_cache
+from wievle_ocp.models.codegen import compiled
 
 DAY = 86400.0
 

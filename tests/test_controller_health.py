@@ -5,10 +5,10 @@ counted; the run continues."""
 
 import numpy as np
 import pytest
-from wievle_ocp.models.params import load_params
-from wievle_ocp.models.trim import trim
 
 from wievle_ocp.metrics import compute_metrics
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.trim import trim
 from wievle_ocp.scenario import scenario_from_dict
 from wievle_ocp.simulate import INVALID_REASONS, simulate
 

@@ -13,6 +13,8 @@ from typing import ClassVar
 import numpy as np
 import pytest
 from scipy.stats import chi2
+
+from wievle_ocp.cli import main
 from wievle_ocp.estimation.aiding import AIDING_SENSORS, AidingSensor, register
 from wievle_ocp.estimation.ekf import (
     BA_,
@@ -31,10 +33,14 @@ from wievle_ocp.estimation.ekf import (
 from wievle_ocp.estimation.geometry import rot_exp, tilt_heading_exp, tilt_heading_log
 from wievle_ocp.estimation.navigation import Navigator, run_navigation
 from wievle_ocp.estimation.sensors import SensorRig, SensorSpecs, true_increments
+from wievle_ocp.estimator import NavSimResult, thrust_rate
 from wievle_ocp.models.analysis import observability
 from wievle_ocp.models.linearise import linearise
 from wievle_ocp.models.rotations import body_to_ned as euler_to_rot
 from wievle_ocp.models.rotations import wrap_angle
+from wievle_ocp.results import SimResult
+from wievle_ocp.scenario import ScenarioError, scenario_from_dict
+from wievle_ocp.simulate import simulate
 from wievle_ocp.studies.ekf import (
     LOG_EVERY,
     SCENARIOS,
@@ -45,12 +51,6 @@ from wievle_ocp.studies.ekf import (
     summarise,
     truth_trajectory,
 )
-
-from wievle_ocp.cli import main
-from wievle_ocp.estimator import NavSimResult, thrust_rate
-from wievle_ocp.results import SimResult
-from wievle_ocp.scenario import ScenarioError, scenario_from_dict
-from wievle_ocp.simulate import simulate
 
 DVL_MEMS = StudyConfig("imu+depth+compass+dvl", "mems")
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from wievle_ocp.cli import main
 from wievle_ocp.identification.estimate import covariance
 from wievle_ocp.identification.excite import (
     AXES,
@@ -23,8 +25,6 @@ from wievle_ocp.identification.excite import (
 )
 from wievle_ocp.identification.model import parse_fit
 from wievle_ocp.models import load_params
-
-from wievle_ocp.cli import main
 from wievle_ocp.scenario import load_scenario
 
 PARAMS = load_params("physical")

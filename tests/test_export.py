@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wievle_ocp.controllers.horizon import HorizonController
-from wievle_ocp.controllers.native import CFLAGS, compile_jobs, library_path, object_path
 
 from wievle_ocp.cli import main
+from wievle_ocp.controllers.horizon import HorizonController
+from wievle_ocp.controllers.native import CFLAGS, compile_jobs, library_path, object_path
 from wievle_ocp.export import ExportRequest, build_controller, export
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario

@@ -11,12 +11,12 @@ import math
 
 import numpy as np
 import pytest
-from wievle_ocp.estimation.sensor_faults import FROZEN_SAMPLES
-from wievle_ocp.models.params import load_params
-from wievle_ocp.models.thrusters import thruster_geometry
 
+from wievle_ocp.estimation.sensor_faults import FROZEN_SAMPLES
 from wievle_ocp.estimator import thrust_rate
 from wievle_ocp.failsafe import SURFACE_SPEED_M_S
+from wievle_ocp.models.params import load_params
+from wievle_ocp.models.thrusters import thruster_geometry
 from wievle_ocp.scenario import scenario_from_dict
 from wievle_ocp.simulate import simulate
 

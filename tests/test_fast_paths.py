@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from wievle_ocp.controllers.disturbance import observer_function
 from wievle_ocp.controllers.mpc_config import load_mpc_config
 from wievle_ocp.controllers.nmpc import NonlinearMPC

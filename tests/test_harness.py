@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.models.dynamics import dynamics
 from wievle_ocp.models.output_layer import OutputLayer, ThrustCurve
 from wievle_ocp.models.params import load_params
-
-from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict, thrust_level
 from wievle_ocp.simulate import simulate

@@ -21,6 +21,8 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.linalg import expm
+
+from wievle_ocp.cli import main
 from wievle_ocp.identification.estimate import covariance
 from wievle_ocp.identification.logs import read_log, segments
 from wievle_ocp.identification.model import (
@@ -37,8 +39,6 @@ from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.dynamics import state_derivative as plant_derivative
 from wievle_ocp.vehicle_logs import read_log as read_vehicle_log
 from wievle_ocp.vehicle_logs.samples import on_attitude_grid
-
-from wievle_ocp.cli import main
 
 BASE = load_params("physical")
 RHO_G = BASE.hydrostatics.rho_kg_m3 * BASE.hydrostatics.g_m_s2

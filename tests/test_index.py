@@ -3,10 +3,9 @@ study's figures from the summary it declares."""
 
 import json
 
-from wievle_ocp.studies.main_job import INDEX_SUMMARIES
-
 from wievle_ocp.index import ReportSummary, load_json, write_index
 from wievle_ocp.provenance import version_line
+from wievle_ocp.studies.main_job import INDEX_SUMMARIES
 
 
 def _put(path, content):

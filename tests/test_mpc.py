@@ -5,6 +5,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+
 from wievle_ocp.controllers import controller_names, make_controller
 from wievle_ocp.controllers.disturbance import DisturbanceObserver
 from wievle_ocp.controllers.linear_mpc import LinearMPC, StageQP
@@ -17,7 +18,6 @@ from wievle_ocp.models.dynamics import DOF4_IN_DOF6
 from wievle_ocp.models.environment import Environment
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.trim import trim
-
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate

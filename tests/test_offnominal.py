@@ -5,11 +5,11 @@ import time
 
 import numpy as np
 import pytest
+
+from wievle_ocp.compute import ComputeError, compute_model
 from wievle_ocp.models.output_layer import OutputLayer
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.trim import trim
-
-from wievle_ocp.compute import ComputeError, compute_model
 from wievle_ocp.scenario import ScenarioError, scenario_from_dict
 from wievle_ocp.simulate import simulate
 

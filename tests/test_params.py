@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from wievle_ocp.models.dynamics import dynamics
 from wievle_ocp.models.params import PRESET_DIR, ParameterError, load_params, preset_names
-
 from wievle_ocp.scenario import thrust_level
 
 G = 9.81

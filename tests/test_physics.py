@@ -14,11 +14,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+
 from wievle_ocp.models.dynamics import dynamics, restoring_force
 from wievle_ocp.models.kinematics import euler_rate_matrix, rotation_matrix
 from wievle_ocp.models.params import PRESET_DIR, load_params
 from wievle_ocp.models.thrusters import thruster_geometry
-
 from wievle_ocp.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate
 

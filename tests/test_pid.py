@@ -6,6 +6,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+
 from wievle_ocp.controllers import controller_names, make_controller
 from wievle_ocp.controllers.cascade import (
     CascadeGains,
@@ -18,10 +19,9 @@ from wievle_ocp.controllers.cascade import (
     load_thesis_gains,
 )
 from wievle_ocp.controllers.pid import PID, PIDGains
+from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.trim import trim
-
-from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.results import SimResult
 from wievle_ocp.scenario import load_scenario, scenario_from_dict
 from wievle_ocp.simulate import simulate

@@ -14,14 +14,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.stats import chi2
+
 from wievle_ocp.controllers import controller_names
 from wievle_ocp.estimation.navigation import Navigator
 from wievle_ocp.estimation.sensor_faults import SensorFault
 from wievle_ocp.estimation.sensors import SensorSpecs
+from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.models.allocation import ConstrainedAllocator
 from wievle_ocp.models.dynamics import dynamics, restoring_force
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.thrusters import thruster_geometry
+from wievle_ocp.scenario import scenario_from_dict
+from wievle_ocp.simulate import simulate
 from wievle_ocp.studies.reliability import (
     NEES_BAND,
     OUTLIER_RATE,
@@ -33,10 +37,6 @@ from wievle_ocp.studies.reliability import (
     run_random,
     thrust_violations,
 )
-
-from wievle_ocp.metrics import compute_metrics
-from wievle_ocp.scenario import scenario_from_dict
-from wievle_ocp.simulate import simulate
 
 SMALL = settings(max_examples=1, deadline=None, derandomize=True,
                  suppress_health_check=[HealthCheck.too_slow])

@@ -8,10 +8,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from wievle_ocp.studies import controllability
 
 import wievle_ocp
 from wievle_ocp import provenance
+from wievle_ocp.studies import controllability
 
 REPO = Path(__file__).resolve().parents[1]
 needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")

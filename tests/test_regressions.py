@@ -8,6 +8,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
+
 from wievle_ocp.controllers import make_controller
 from wievle_ocp.controllers.linear_mpc import (
     REF_DEPTH_MARGIN_M,
@@ -22,7 +23,6 @@ from wievle_ocp.models.dynamics import DOF4_IN_DOF6
 from wievle_ocp.models.environment import Environment, Wall
 from wievle_ocp.models.params import load_params
 from wievle_ocp.models.trim import trim
-
 from wievle_ocp.scenario import load_scenario
 from wievle_ocp.simulate import simulate
 
@@ -98,6 +98,7 @@ def test_rk4_substeps_are_stable_everywhere_in_the_velocity_box(preset):
     rate is largest there), times h, inside RK4's stability region |R(h lambda)| <= 1.
     Replaces a check pinned to the sub-step count of one preset (``M == 19``)."""
     import casadi as ca
+
     from wievle_ocp.controllers.mpc_config import load_mpc_config
     from wievle_ocp.controllers.prediction import rk4_substeps, velocity_bounds
     from wievle_ocp.models.dynamics import state_derivative

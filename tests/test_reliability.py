@@ -2,9 +2,8 @@
 the mutation generator against hand-written expectations, and the summary written from the
 numbers."""
 
-from wievle_ocp.studies.reliability import campaign, malformed_case, mutations, names_field, summary
-
 from wievle_ocp.scenario import SCENARIO_DIR
+from wievle_ocp.studies.reliability import campaign, malformed_case, mutations, names_field, summary
 
 TEXT = """name = "t"
 duration = 2.5

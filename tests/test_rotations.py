@@ -7,6 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+
 from wievle_ocp.models.kinematics import rotation_matrix
 from wievle_ocp.models.rotations import (
     body_to_ned,

@@ -6,6 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+
 from wievle_ocp.estimation.aiding import AIDING_SENSORS, register
 from wievle_ocp.estimation.sensor_faults import SensorFaultError, sensor_faults
 from wievle_ocp.estimation.sensors import (

@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 from scipy.stats import binomtest
-from wievle_ocp.models.params import load_params
-from wievle_ocp.studies import control, offnominal
 
 from wievle_ocp import scenario_draws
 from wievle_ocp.cli import main
+from wievle_ocp.models.params import load_params
 from wievle_ocp.provenance import version_info
 from wievle_ocp.scenario import scenario_from_dict
+from wievle_ocp.studies import control, offnominal
 
 
 def _scenario(draw):

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from wievle_ocp.cli import main
 from wievle_ocp.controllers.cascade import load_pid_gains
 from wievle_ocp.controllers.mpc_config import load_mpc_config
 from wievle_ocp.tuning.command import without_shared_penalties
 from wievle_ocp.tuning.space import tuning_space
-
-from wievle_ocp.cli import main
 
 TUNE = ["tune", "pid", "--preset", "physical", "--scenarios", "yaw-270", "pose-fig35",
         "--validation", "pose-fig36", "--trials", "10", "--seed", "1"]

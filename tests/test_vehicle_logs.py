@@ -25,12 +25,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink import DFReader, mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from wievle_ocp.cli import main
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.vehicle_logs import LogError, read_log
 from wievle_ocp.vehicle_logs.info import summary
 from wievle_ocp.vehicle_logs.segments import stretches
-
-from wievle_ocp.cli import main
 
 LOGS = Path(os.environ.get("WIEVLE_ARDUSUB_LOGS",
                            Path(__file__).parents[2] / "shared" / "data" / "ardusub"))

@@ -4,6 +4,7 @@ separation named with its measure."""
 
 import pytest
 from scipy.stats import binomtest
+
 from wievle_ocp.studies.verdicts import (
     MIN_PERCENTILE_RUNS,
     Outcome,

@@ -38,7 +38,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 from scipy.stats import qmc  # noqa: E402
+
+from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
 from wievle_ocp.models.params import load_params  # noqa: E402
+from wievle_ocp.plots import save_figure  # noqa: E402
+from wievle_ocp.provenance import with_version  # noqa: E402
+from wievle_ocp.scenario_draws import base_raw, draw_family  # noqa: E402
 from wievle_ocp.tuning.cost import (  # noqa: E402
     TUNING_SET,
     VALIDATION_SET,
@@ -55,11 +60,6 @@ from wievle_ocp.tuning.space import (  # noqa: E402
     check_file,
     tuning_space,
 )
-
-from wievle_ocp.atomic import atomic_directory, atomic_write_text  # noqa: E402
-from wievle_ocp.plots import save_figure  # noqa: E402
-from wievle_ocp.provenance import with_version  # noqa: E402
-from wievle_ocp.scenario_draws import base_raw, draw_family  # noqa: E402
 
 Scenarios = list[tuple[str, str]]     # (label, scenario tables as JSON)
 

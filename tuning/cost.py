@@ -26,12 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wievle_ocp.tuning.space import TuneError
-
 from wievle_ocp.metrics import compute_metrics
 from wievle_ocp.scenario import scenario_from_dict, scenario_names
 from wievle_ocp.scenario_draws import base_raw
 from wievle_ocp.simulate import simulate
+from wievle_ocp.tuning.space import TuneError
 
 # default sets: tuning on the thesis poses, the 30 m move and the current; validation on
 # what tuning never flies (another pose, the corridor with its walls, the long yaw turn)

@@ -32,10 +32,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from wievle_ocp.controllers.cascade import check_gains_file, gains_path
 from wievle_ocp.controllers.mpc_config import load_mpc_config, mpc_settings_path
 from wievle_ocp.models.validation import InputError
-
 from wievle_ocp.toml_text import toml_value
 
 CONTROLLERS = ("pid", "lqr", "mpc-linear", "nmpc-rt")

@@ -34,6 +34,7 @@ station's arrival time (wall clock, after the link's latency). Every series of a
 from __future__ import annotations
 
 import numpy as np
+
 from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.series import running_median
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink import DFReader
+
 from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.frames import Skip
 from wievle_ocp.vehicle_logs.raw import RawLog, numeric_series

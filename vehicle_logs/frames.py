@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
 from wievle_ocp.vehicle_logs.errors import LogError
 
 _V1, _V2 = 0xFE, 0xFD

@@ -20,6 +20,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from wievle_ocp.vehicle_logs.log import VehicleLog
 from wievle_ocp.vehicle_logs.segments import stretches
 

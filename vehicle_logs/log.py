@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.models.rotations import wrap_angle
 from wievle_ocp.vehicle_logs.dataflash import HEAD, read_dataflash
 from wievle_ocp.vehicle_logs.errors import LogError

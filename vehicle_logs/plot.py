@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.models.dynamics import STATE_NAMES_6DOF
 from wievle_ocp.models.output_layer import ThrustCurve
 from wievle_ocp.vehicle_logs.log import VehicleLog

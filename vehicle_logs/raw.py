@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from numbers import Real
 
 import numpy as np
+
 from wievle_ocp.vehicle_logs.frames import Skip
 from wievle_ocp.vehicle_logs.series import Series
 

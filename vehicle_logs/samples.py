@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from wievle_ocp.models.rotations import body_to_ned
 from wievle_ocp.vehicle_logs.errors import LogError
 from wievle_ocp.vehicle_logs.log import VehicleLog

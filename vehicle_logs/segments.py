@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from wievle_ocp.vehicle_logs.log import VehicleLog
 from wievle_ocp.vehicle_logs.samples import on_attitude_grid
 

@@ -8,6 +8,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
 from wievle_ocp.vehicle_logs.clock import ArrivalToBoot, time_usec_seconds
 from wievle_ocp.vehicle_logs.frames import split_frames
 from wievle_ocp.vehicle_logs.raw import RawLog, numeric_series
