@@ -33,6 +33,7 @@ from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from wievle_ocp.bridge.ardupilot_json import JsonPhysicsServer
 from wievle_ocp.bridge.vehicle import BridgeError, SitlVehicle
@@ -58,12 +59,8 @@ def frame(count: int, motors: Sequence[int], rate: int = 400, magic: int = MAGIC
 
 
 def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Body FRD -> NED, ZYX: Rz(psi) Ry(theta) Rx(phi), built here (not the toolkit's)."""
-    c, s = math.cos, math.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    """Body FRD -> NED, ZYX: Rz(psi) Ry(theta) Rx(phi), from SciPy (not the toolkit's)."""
+    return Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()
 
 
 def scenario(preset: str = "physical", pose: Sequence[float] = (0.0, 0.0, 5.0, 0.0),

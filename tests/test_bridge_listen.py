@@ -15,7 +15,6 @@ ArduSub's depth conversion in ``wievle_ocp.vehicle_logs.read_log``.
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import socket
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 os.environ["MAVLINK20"] = "1"  # ArduSub's wire protocol, before pymavlink loads a dialect
 from pymavlink import mavutil  # noqa: E402
@@ -260,12 +260,8 @@ def test_disarmed_motors_are_neutral_but_pass_through_is_not_gated(link) -> None
 
 
 def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Body FRD -> NED, ZYX: Rz(psi) Ry(theta) Rx(phi), built here (not the toolkit's)."""
-    c, s = math.cos, math.sin
-    rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
-    ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
-    rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    """Body FRD -> NED, ZYX: Rz(psi) Ry(theta) Rx(phi), from SciPy (not the toolkit's)."""
+    return Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()
 
 
 def state_at(msgs: list, t_ms: int) -> np.ndarray:
