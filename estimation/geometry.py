@@ -1,6 +1,6 @@
 """Rotations for the navigation filter: NumPy, vectorised over leading axes.
 
-Conventions (README, Fossen 2021 ch. 2): ``R = R_b^n`` maps body {B} vectors to NED {E};
+Conventions (docs/design.md, Fossen 2021 ch. 2): ``R = R_b^n`` maps body {B} vectors to NED {E};
 ZYX Euler angles (phi, theta, psi), ``R = Rz(psi) Ry(theta) Rx(phi)`` (Fossen 2021
 eq. 2.18). Rotation vectors use the exponential map ``Exp(a) = I + sin|a| S(u) +
 (1 - cos|a|) S(u)^2``, u = a / |a| (Rodrigues; Groves 2013 eq. 2.39).

@@ -156,7 +156,9 @@ def _dof_json(rep: ControllabilityReport, gram: GramianReport) -> dict[str, Any]
 
 
 def to_json(analyses: dict[str, PresetAnalysis]) -> dict[str, Any]:
-    """``report.json`` content: per preset name, the keys documented in the README
+    """``report.json`` content: per preset name, its hover trim thrust [N], the 6- and
+    4-DOF linearisations (modes, controllability, Gramian), observability, the attainable
+    wrench [N] and steady speeds at hover, and the attainable surge against water density
     (:func:`write_report` adds the ``"version"`` field and the yaw sweeps)."""
     return {
         name: {
